@@ -1,0 +1,1 @@
+"""Missions: rollouts as MAVLink tlogs and ground-station plans, replay and validation."""

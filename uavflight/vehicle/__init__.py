@@ -1,0 +1,1 @@
+"""Simulated vehicles that consume MAVLink setpoints and report telemetry."""
