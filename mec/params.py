@@ -190,9 +190,7 @@ class RewardParams:
     collision_combine: CollisionCombine = CollisionCombine.PRODUCT
 
     def __post_init__(self) -> None:
-        require_nonnegative(
-            self, ("energy_weight", "uav_energy_weight", "uav_energy_coef", "uav_distance_coef")
-        )
+        require_nonnegative(self, ("energy_weight", "uav_energy_weight", "uav_energy_coef", "uav_distance_coef"))
         require_positive(self, ("centroid_threshold_m",))
         require_enum(self, "penalty_shape", PenaltyShape)
         require_enum(self, "collision_combine", CollisionCombine)

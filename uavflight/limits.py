@@ -157,6 +157,15 @@ def _upper_violations(
     return found
 
 
+def _given(name: str, value: ArrayLike, shape: tuple[int, ...]) -> NDArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have the shape of pos_xyz_m {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} holds NaN or infinite values")
+    return arr
+
+
 def _forward_difference(times: NDArray, samples: NDArray) -> tuple[NDArray, NDArray]:
     """Average derivative over each interval, placed at the interval's midpoint."""
     dt = np.diff(times)
@@ -212,14 +221,10 @@ def validate_trajectory(
             found.extend(_upper_violations(quantity, times, values, limit, rel_slack * limit))
 
     # Derivatives: the given ones, else forward differences of the level below.
-    vel_t, vel = (t, np.asarray(vel_xyz_mps, dtype=np.float64)) if vel_xyz_mps is not None else (None, None)
-    if vel is not None and vel.shape != p.shape:
-        raise ValueError(f"vel_xyz_mps must have the shape of pos_xyz_m {p.shape}, got {vel.shape}")
+    vel_t, vel = (t, _given("vel_xyz_mps", vel_xyz_mps, p.shape)) if vel_xyz_mps is not None else (None, None)
     if vel is None and t.size > 1:
         vel_t, vel = _forward_difference(t, p)
-    acc_t, acc = (t, np.asarray(accel_xyz_mps2, dtype=np.float64)) if accel_xyz_mps2 is not None else (None, None)
-    if acc is not None and acc.shape != p.shape:
-        raise ValueError(f"accel_xyz_mps2 must have the shape of pos_xyz_m {p.shape}, got {acc.shape}")
+    acc_t, acc = (t, _given("accel_xyz_mps2", accel_xyz_mps2, p.shape)) if accel_xyz_mps2 is not None else (None, None)
     if acc is None and vel is not None and vel_t.size > 1:
         acc_t, acc = _forward_difference(vel_t, vel)
     jerk_t, jerk = (None, None)
@@ -243,8 +248,10 @@ def validate_trajectory(
         upper(Quantity.ALTITUDE, t, off, limits.altitude_tolerance_m)
     if Quantity.TRACKING in run and reference_xyz_m is not None:
         ref = np.asarray(reference_xyz_m, dtype=np.float64)
-        if ref.shape[:2] != p.shape[:2]:
-            raise ValueError(f"reference_xyz_m must have shape (T, M, ...) = {p.shape[:2]}, got {ref.shape}")
+        if ref.ndim != 3 or ref.shape[:2] != p.shape[:2] or ref.shape[2] not in (2, 3):
+            raise ValueError(f"reference_xyz_m must have shape ({t.size}, {p.shape[1]}, 2 or 3), got {ref.shape}")
+        if not np.all(np.isfinite(ref)):
+            raise ValueError("reference_xyz_m holds NaN or infinite values")
         err = np.linalg.norm(horizontal - ref[..., :2], axis=-1)
         upper(Quantity.TRACKING, t, err, limits.tracking_tolerance_m)
     if Quantity.SEPARATION in run and p.shape[1] > 1:
@@ -263,7 +270,8 @@ def validate_trajectory(
         for v in found
     ]
     found.sort(key=lambda v: (v.time_s, v.uav, v.quantity.value))
-    checked = frozenset(q for q in run if q is not Quantity.ALTITUDE or p.shape[2] == 3)
+    # Report only the checks that had data to run on (a single sample has no derivatives).
+    checked = frozenset(q for q in run if q in extremes)
     return ValidationReport(checked, tuple(found), extremes)
 
 

@@ -1,0 +1,407 @@
+"""The uplink of MODEL.md "Channel": Rician UPA channels, bounded CSI error, receive beamformers, SINR.
+
+Shapes: B worlds, K UEs, M UAVs, A = antennas_x * antennas_y antennas. A channel array is (B, K, M, A):
+entry [b, k, m] is UE k's channel to UAV m's array in world b. Every UE transmits at p_k,max on the one
+shared band (Table I), so the interference at UAV m is the sum over all transmitting UEs' channels to m
+(errata: h_{i,m}, not h_{i,j}).
+
+Geometry (MODEL.md, the paper's eq. for the AoDs, implemented as written):
+    sin(omega_bar) = H / d3,  cos(phi) = (y_m - y_k) / r,
+with r the horizontal and d3 the 3-D distance. phi = arccos(.) lies in [0, pi], so sin(phi) = |x_m - x_k| / r
+>= 0: the paper's azimuth does not tell a UE east of the UAV from its mirror image west of it. A UE
+exactly below a UAV (r = 0) has no azimuth; it gets phi = 0, the limit of a UE approaching from due south.
+
+The CSI error is relative (errata): ||dh|| <= eps_rel * ||h_hat||, drawn uniformly in that ball of the
+2A-dimensional real space. Beamformers are unit norm, so the worst case over the error balls is exact:
+    Gamma_wc = p max(|w^H h_hat_k| - eps_k, 0)^2 / (sum_{i != k, transmitting} p (|w^H h_hat_i| + eps_i)^2
+                                                   + sigma^2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mec.params import Beamformer, SystemParams
+
+
+def _check_xy(name: str, xy_m: NDArray, count: int | None = None) -> NDArray[np.float64]:
+    a = np.asarray(xy_m, dtype=np.float64)
+    if a.ndim != 3 or a.shape[2] != 2 or (count is not None and a.shape[1] != count):
+        want = f"(B, {count}, 2)" if count is not None else "(B, N, 2)"
+        raise ValueError(f"{name} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} holds NaN or infinite values")
+    return a
+
+
+def _geometry(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> tuple[NDArray, ...]:
+    """(dx, dy, r, d3), each (B, K, M): UAV minus UE offsets, horizontal and 3-D distances in metres."""
+    ue = _check_xy("ue_xy_m", ue_xy_m)
+    uav = _check_xy("uav_xy_m", uav_xy_m)
+    if ue.shape[0] != uav.shape[0]:
+        raise ValueError(f"ue_xy_m has {ue.shape[0]} worlds, uav_xy_m has {uav.shape[0]}")
+    dx = uav[:, None, :, 0] - ue[:, :, None, 0]
+    dy = uav[:, None, :, 1] - ue[:, :, None, 1]
+    r2 = dx * dx + dy * dy
+    r = np.sqrt(r2)
+    d3 = np.sqrt(r2 + params.altitude_m**2)
+    return dx, dy, r, d3
+
+
+def _axis_phasors(phase_step: NDArray, count: int) -> NDArray[np.complex128]:
+    """exp(j n phase_step) for n = 0 .. count - 1: (..., count) from (...)."""
+    out = np.empty((*phase_step.shape, count), dtype=np.complex128)
+    out[..., 0] = 1.0
+    if count > 1:
+        phase = phase_step[..., None] * np.arange(1, count, dtype=np.float64)
+        np.cos(phase, out=out.real[..., 1:])
+        np.sin(phase, out=out.imag[..., 1:])
+    return out
+
+
+def _upa_from_geometry(dx: NDArray, dy: NDArray, r: NDArray, d3: NDArray, params: SystemParams) -> NDArray:
+    ch = params.channel
+    sin_elev = params.altitude_m / d3
+    below = r == 0.0
+    safe_r = np.where(below, 1.0, r)
+    cos_phi = np.where(below, 1.0, dy / safe_r)
+    sin_phi = np.where(below, 0.0, np.abs(dx) / safe_r)
+    # 2 pi b f_c / c with b = spacing * lambda and lambda = c / f_c (c the speed of light, errata).
+    step = -2.0 * math.pi * ch.antenna_spacing_wavelengths * sin_elev
+    along_x = _axis_phasors(step * cos_phi, ch.antennas_x)
+    along_y = _axis_phasors(step * sin_phi, ch.antennas_y)
+    return (along_x[..., :, None] * along_y[..., None, :]).reshape(*r.shape, ch.num_antennas)
+
+
+def upa_response(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    """LoS steering vectors h^L: (B, K, M, A) complex, entries of modulus 1.
+
+    ue_xy_m: (B, K, 2), uav_xy_m: (B, M, 2), metres. Element (a_x, a_y) (zero-based) sits at index
+    a_x * antennas_y + a_y (the Kronecker product a_x-vector (x) a_y-vector of MODEL.md) and has phase
+    -2 pi (b / lambda) sin(omega_bar) (a_x cos(phi) + a_y sin(phi)).
+    """
+    return _upa_from_geometry(*_geometry(ue_xy_m, uav_xy_m, params), params)
+
+
+def _gain_from_distance(d3: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    # beta0 d^-beta as beta0 exp(-beta log d): the same number, without the slow general power.
+    return params.channel.path_gain_ref * np.exp(-params.channel.path_loss_exponent * np.log(d3))
+
+
+def path_gain(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """Large-scale power gain beta0 * d3^-beta, linear: (B, K, M), d3 the 3-D UE-UAV distance."""
+    return _gain_from_distance(_geometry(ue_xy_m, uav_xy_m, params)[3], params)
+
+
+def draw_fading(
+    rng: np.random.Generator, shape: tuple[int, int, int], params: SystemParams
+) -> NDArray[np.complex128]:
+    """The NLoS part h^N ~ CN(0, I): (*shape, A) complex, shape = (B, K, M), unit variance per entry."""
+    if len(shape) != 3 or any(
+        isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1 for n in shape
+    ):
+        raise ValueError(f"shape must be three positive integers (B, K, M), got {shape!r}")
+    a = params.channel.num_antennas
+    real_imag = rng.standard_normal((*shape, a, 2))
+    return real_imag.view(np.complex128)[..., 0] * math.sqrt(0.5)
+
+
+def channel_vectors(
+    ue_xy_m: NDArray, uav_xy_m: NDArray, fading: NDArray, params: SystemParams
+) -> NDArray[np.complex128]:
+    """h = sqrt(beta0 d^-beta) (sqrt(s/(s+1)) h^L + sqrt(1/(s+1)) h^N): (B, K, M, A) complex.
+
+    fading: h^N, (B, K, M, A), from draw_fading; s is the Rician factor.
+    """
+    dx, dy, r, d3 = _geometry(ue_xy_m, uav_xy_m, params)
+    los = _upa_from_geometry(dx, dy, r, d3, params)
+    if np.shape(fading) != los.shape:
+        raise ValueError(f"fading must have shape {los.shape}, got {np.shape(fading)}")
+    s = params.channel.rician_factor
+    amplitude = np.sqrt(_gain_from_distance(d3, params))[..., None]
+    los *= amplitude * math.sqrt(s / (s + 1.0))
+    los += (amplitude * math.sqrt(1.0 / (s + 1.0))) * fading
+    return los
+
+
+def link_norms(h: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """||h|| over the antenna axis: (..., A) complex -> (...) real."""
+    h = np.asarray(h, dtype=np.complex128)
+    if h.flags.c_contiguous:
+        pairs = h.view(np.float64)  # (..., 2A): real and imaginary parts side by side
+        return np.sqrt(np.einsum("...a,...a->...", pairs, pairs))
+    return np.sqrt(np.einsum("...a,...a->...", h.real, h.real) + np.einsum("...a,...a->...", h.imag, h.imag))
+
+
+def draw_csi_error(rng: np.random.Generator, h_hat: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    """CSI error dh, uniform in the ball ||dh|| <= eps_rel ||h_hat|| of each link: (B, K, M, A) complex.
+
+    Uniform in the 2A-dimensional real ball: a uniformly random direction (a normalised Gaussian vector)
+    times the radius eps_rel ||h_hat|| U^(1 / (2A)), U ~ U[0, 1].
+    """
+    h_hat = np.asarray(h_hat)
+    a = params.channel.num_antennas
+    if h_hat.ndim != 4 or h_hat.shape[-1] != a:
+        raise ValueError(f"h_hat must be (B, K, M, A = {a}), got shape {h_hat.shape}")
+    return _csi_error(rng, params.channel.csi_error_rel * link_norms(h_hat), a)
+
+
+def _csi_error(rng: np.random.Generator, eps_abs: NDArray[np.float64], a: int) -> NDArray[np.complex128]:
+    """Uniform draws in the balls of radii eps_abs (B, K, M) of C^a: (B, K, M, a)."""
+    direction = rng.standard_normal((*eps_abs.shape, a, 2))
+    length = np.sqrt(np.einsum("...ac,...ac->...", direction, direction))
+    # A Gaussian vector is exactly 0 with probability 0; the guard keeps a freak draw from making a NaN.
+    length[length == 0.0] = 1.0
+    # U^(1/(2A)) as exp(log(U) / (2A)), without the slow general power; U = 1 - uniform[0, 1) lies in
+    # (0, 1], so log(U) never meets 0.
+    radius = eps_abs * np.exp(np.log(1.0 - rng.uniform(size=eps_abs.shape)) / (2 * a))
+    return direction.view(np.complex128)[..., 0] * (radius / length)[..., None]
+
+
+@dataclass(frozen=True)
+class ChannelState:
+    """The channels of one slot. h_hat, h_true: (B, K, M, A) complex; eps_abs: (B, K, M) real.
+
+    h_hat is the estimated CSI, from the estimated UAV positions; h_true the realised channel (the same
+    fading, the true UAV positions, plus the drawn CSI error); eps_abs = eps_rel ||h_hat||, the error
+    radius the robust design plans for.
+    """
+
+    h_hat: NDArray[np.complex128]
+    h_true: NDArray[np.complex128]
+    eps_abs: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        shape = np.shape(self.h_hat)
+        if len(shape) != 4:
+            raise ValueError(f"ChannelState.h_hat must be (B, K, M, A), got shape {shape}")
+        if np.shape(self.h_true) != shape:
+            raise ValueError(
+                f"ChannelState.h_true must have the shape of h_hat {shape}, got {np.shape(self.h_true)}"
+            )
+        if np.shape(self.eps_abs) != shape[:3]:
+            raise ValueError(
+                f"ChannelState.eps_abs must be (B, K, M) = {shape[:3]}, got {np.shape(self.eps_abs)}"
+            )
+
+
+def draw_channel_state(
+    params: SystemParams,
+    ue_xy_m: NDArray,
+    uav_xy_est_m: NDArray,
+    uav_xy_true_m: NDArray,
+    rng: np.random.Generator,
+) -> ChannelState:
+    """Draw one slot's channels: fading first, then the CSI error (that order fixes the random stream).
+
+    ue_xy_m: (B, K, 2); uav_xy_est_m, uav_xy_true_m: (B, M, 2), metres. With the estimate equal to the
+    truth, h_true = h_hat + dh exactly; with them apart, the error h_true - h_hat also holds the physical
+    difference of the two geometries and may leave the planned ball.
+    """
+    ue = _check_xy("ue_xy_m", ue_xy_m, params.num_ues)
+    est = _check_xy("uav_xy_est_m", uav_xy_est_m, params.num_uavs)
+    true = _check_xy("uav_xy_true_m", uav_xy_true_m, params.num_uavs)
+    if not ue.shape[0] == est.shape[0] == true.shape[0]:
+        raise ValueError(
+            f"ue_xy_m, uav_xy_est_m, uav_xy_true_m have {ue.shape[0]}, {est.shape[0]}, {true.shape[0]} worlds"
+        )
+    fading = draw_fading(rng, (ue.shape[0], params.num_ues, params.num_uavs), params)
+    h_hat = channel_vectors(ue, est, fading, params)
+    h_physical = h_hat if np.array_equal(est, true) else channel_vectors(ue, true, fading, params)
+    eps_abs = params.channel.csi_error_rel * link_norms(h_hat)
+    h_true = h_physical + _csi_error(rng, eps_abs, params.channel.num_antennas)
+    return ChannelState(h_hat=h_hat, h_true=h_true, eps_abs=eps_abs)
+
+
+def _check_transmitting(transmitting: NDArray, b: int, k: int) -> NDArray[np.bool_]:
+    tx = np.asarray(transmitting)
+    if tx.shape != (b, k) or tx.dtype != np.bool_:
+        raise ValueError(f"transmitting must be a bool array of shape {(b, k)}, got {tx.dtype} {tx.shape}")
+    return tx
+
+
+def _check_channel(name: str, h: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    h = np.asarray(h)
+    if h.ndim != 4 or h.shape[-1] != params.channel.num_antennas:
+        raise ValueError(f"{name} must be (B, K, M, A = {params.channel.num_antennas}), got shape {h.shape}")
+    return h
+
+
+def _beamformer_directions(h_hat: NDArray, tx: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    """Unnormalised beamformers laid out (B, M, A, K): column k of [b, m] is parallel to w_k,m."""
+    h_cols = np.ascontiguousarray(np.moveaxis(h_hat, 1, -1))  # (B, M, A, K); matmul is 2x faster on it
+    if params.channel.beamformer is Beamformer.MRC:
+        return h_cols
+    ch = params.channel
+    # R / sigma^2 keeps the matrix near the identity's scale instead of ~1e-12 W.
+    weighted = h_cols * np.sqrt((ch.ue_tx_power_w / ch.noise_power_w) * tx)[:, None, None, :]
+    cov = np.matmul(weighted, np.conj(np.swapaxes(weighted, -1, -2)))
+    cov += np.eye(h_hat.shape[-1])
+    # One batched inversion of each (world, UAV)'s A x A matrix, then a matrix product for the K
+    # right-hand sides: for A = 4 it is twice as fast as numpy's solve with K right-hand sides, and
+    # I + SNR H H^H is Hermitian positive definite with a condition number ~1e5, far from trouble.
+    return np.matmul(np.linalg.inv(cov), h_cols)
+
+
+def _unit(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """x / ||x|| over the last axis; a zero vector is refused (it has no direction)."""
+    norm = link_norms(x)
+    if not np.all(norm > 0.0):
+        raise ValueError("h_hat has a zero link (||h_hat|| = 0): no beamformer can point at it")
+    return x * (1.0 / norm)[..., None]
+
+
+def beamformers(h_hat: NDArray, transmitting: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    """Unit-norm receive beamformers w (B, K, M, A) computed on the estimated CSI h_hat (B, K, M, A).
+
+    MMSE (default): w_k,m ∝ R_m^-1 h_hat_k,m with R_m = sum over transmitting i of p h_i,m h_i,m^H +
+    sigma^2 I, one batched inversion per (world, UAV). It maximises the nominal SINR of every k,
+    transmitting or not (for a transmitting k, R_m^-1 h_k is parallel to R_{m,-k}^-1 h_k).
+    MRC (params.channel.beamformer is Beamformer.MRC): w = h_hat / ||h_hat||.
+    transmitting: (B, K) bool, the UEs that send this slot.
+    """
+    h_hat = _check_channel("h_hat", h_hat, params)
+    tx = _check_transmitting(transmitting, h_hat.shape[0], h_hat.shape[1])
+    directions = _beamformer_directions(h_hat, tx, params)
+    return _unit(np.ascontiguousarray(np.transpose(directions, (0, 3, 1, 2))))
+
+
+def _check_association(association: NDArray, b: int, k: int, m: int) -> NDArray[np.int64]:
+    assoc = np.asarray(association)
+    if assoc.shape != (b, k) or not np.issubdtype(assoc.dtype, np.integer):
+        raise ValueError(
+            f"association must be an integer array of shape {(b, k)}, got {assoc.dtype} {assoc.shape}"
+        )
+    if np.any(assoc < 0) or np.any(assoc >= m):
+        raise ValueError(f"association must lie in [0, M = {m})")
+    return assoc
+
+
+def associated_beamformers(
+    h_hat: NDArray, transmitting: NDArray, association: NDArray, params: SystemParams
+) -> NDArray[np.complex128]:
+    """w_k,m_k of beamformers() at each UE's associated UAV m_k = association[b, k]: (B, K, A)."""
+    h_hat = _check_channel("h_hat", h_hat, params)
+    b, k, m, _ = h_hat.shape
+    tx = _check_transmitting(transmitting, b, k)
+    assoc = _check_association(association, b, k, m)
+    directions = _beamformer_directions(h_hat, tx, params)  # (B, M, A, K)
+    return _unit(directions[np.arange(b)[:, None], assoc, :, np.arange(k)[None, :]])
+
+
+def _sinr(
+    gains: NDArray,
+    eps_own: NDArray | None,
+    eps_other: NDArray | None,
+    others: NDArray,
+    params: SystemParams,
+) -> NDArray[np.float64]:
+    """SINR (..., K) of row k from |w_k^H h_i| (..., K, K) [k, i], over the interferers `others` (..., K, K).
+
+    eps_own (..., K): the radius of k's own link; eps_other (broadcasting to gains): the radius of i's
+    link at k's UAV. None for both: no error terms.
+    """
+    ch = params.channel
+    k = gains.shape[-1]
+    own = gains[..., np.arange(k), np.arange(k)]
+    if eps_own is None:
+        signal_amp, interferer_amp = own, gains
+    else:
+        signal_amp = np.maximum(own - eps_own, 0.0)
+        interferer_amp = gains + eps_other
+    interference = ch.ue_tx_power_w * np.where(others, interferer_amp * interferer_amp, 0.0).sum(axis=-1)
+    return ch.ue_tx_power_w * signal_amp * signal_amp / (interference + ch.noise_power_w)
+
+
+def _interferers(tx: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """(B, 1, K, K) mask [b, 0, k, i]: i transmits and i != k."""
+    k = tx.shape[1]
+    return tx[:, None, None, :] & ~np.eye(k, dtype=bool)
+
+
+def _check_w_and_eps(
+    w: NDArray, h: NDArray, eps_abs: NDArray | None, w_shape: tuple
+) -> tuple[NDArray, NDArray | None]:
+    w = np.asarray(w)
+    if w.shape != w_shape:
+        raise ValueError(f"w must have shape {w_shape}, got {w.shape}")
+    if eps_abs is None:
+        return w, None
+    eps = np.asarray(eps_abs, dtype=np.float64)
+    if eps.shape != h.shape[:3] or np.any(eps < 0) or not np.all(np.isfinite(eps)):
+        raise ValueError(f"eps_abs must be finite, >= 0, of shape {h.shape[:3]}, got shape {eps.shape}")
+    return w, eps
+
+
+def _full_sinr(
+    w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: NDArray, params: SystemParams
+) -> NDArray:
+    h = _check_channel("h", h, params)
+    w, eps = _check_w_and_eps(w, h, eps_abs, h.shape)
+    tx = _check_transmitting(transmitting, h.shape[0], h.shape[1])
+    gains = np.abs(np.matmul(np.conj(np.moveaxis(w, 2, 1)), np.moveaxis(h, 1, -1)))  # (B, M, K, K) [k, i]
+    eps_m = None if eps is None else np.swapaxes(eps, 1, 2)  # (B, M, K)
+    eps_other = None if eps_m is None else eps_m[:, :, None, :]
+    return np.swapaxes(_sinr(gains, eps_m, eps_other, _interferers(tx), params), 1, 2)
+
+
+def worst_case_sinr(
+    w: NDArray, h_hat: NDArray, eps_abs: NDArray, transmitting: NDArray, params: SystemParams
+) -> NDArray[np.float64]:
+    """Exact worst-case SINR over the error balls: (B, K, M), linear (see the module docstring).
+
+    w, h_hat: (B, K, M, A); eps_abs: (B, K, M) absolute error radii; transmitting: (B, K) bool. Entry
+    [b, k, m] is UE k's SINR at UAV m with beamformer w_k,m against every transmitting i != k.
+    """
+    return _full_sinr(w, h_hat, eps_abs, transmitting, params)
+
+
+def realised_sinr(w: NDArray, h: NDArray, transmitting: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """SINR (B, K, M) with beamformers w over the channel h (B, K, M, A) as given, no error terms."""
+    return _full_sinr(w, h, None, transmitting, params)
+
+
+def associated_sinr(
+    w_own: NDArray,
+    h: NDArray,
+    association: NDArray,
+    transmitting: NDArray,
+    params: SystemParams,
+    eps_abs: NDArray | None = None,
+) -> NDArray[np.float64]:
+    """SINR (B, K) of each UE at its associated UAV, computed there only (the rest is never formed).
+
+    w_own: (B, K, A) from associated_beamformers; h: (B, K, M, A); association: (B, K) int. With eps_abs
+    (B, K, M) it is worst_case_sinr at [b, k, association[b, k]]; without, realised_sinr there.
+    """
+    h = _check_channel("h", h, params)
+    b, k, m, a = h.shape
+    w, eps = _check_w_and_eps(w_own, h, eps_abs, (b, k, a))
+    tx = _check_transmitting(transmitting, b, k)
+    assoc = _check_association(association, b, k, m)
+    worlds = np.arange(b)[:, None]
+    # w_k^H h_i,m_k for all (k, i) of a world as ONE (K x MA) (MA x K) product: row k holds conj(w_k) in
+    # the block of its UAV and zeros elsewhere, and h reshaped (K, MA) holds every UE's channel to every
+    # UAV. B products of 20 x 20 x 20 beat B K products of 20 x 4 x 1 and need no gather of h.
+    placed = np.zeros((b, k, m, a), dtype=np.complex128)
+    placed[worlds, np.arange(k)[None, :], assoc] = np.conj(w)
+    h_flat = np.ascontiguousarray(h).reshape(b, k, m * a)
+    gains = np.abs(np.matmul(placed.reshape(b, k, m * a), np.swapaxes(h_flat, 1, 2)))  # (B, K, K) [k, i]
+    if eps is None:
+        eps_own = eps_other = None
+    else:
+        eps_other = np.swapaxes(eps, 1, 2)[worlds, assoc]  # (B, K, K): [b, k, i] = eps_i,m_k
+        eps_own = eps_other[:, np.arange(k), np.arange(k)]
+    return _sinr(gains, eps_own, eps_other, _interferers(tx)[:, 0], params)
+
+
+def rate_bps(sinr: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """Shannon rate B log2(1 + SINR) in bit/s, same shape as sinr (linear, >= 0)."""
+    s = np.asarray(sinr, dtype=np.float64)
+    if np.any(s < 0) or np.any(np.isnan(s)):
+        raise ValueError("sinr must be >= 0 and not NaN (it is a linear power ratio)")
+    return params.channel.bandwidth_hz * np.log2(1.0 + s)

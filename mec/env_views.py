@@ -1,0 +1,93 @@
+"""What the two PettingZoo views share: agent names, spaces, per-agent infos, the keyword arguments.
+
+Both views are B = 1 windows on ``mec.core.MecCore``; nothing here computes the model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces as gym_spaces
+
+from mec.core import EnvConfig
+from mec.episode_stats import EpisodeSummary, SlotInfo
+from mec.spaces import Layout
+from uavflight.fleet import FlightMode
+
+#: Keyword arguments both views accept (anything else raises TypeError naming it).
+VIEW_KWARGS = ("config", "flight", "num_ues", "num_uavs", "render_mode")
+
+
+def build_config(
+    config: EnvConfig | None,
+    flight: FlightMode | str | None,
+    num_ues: int | None,
+    num_uavs: int | None,
+) -> EnvConfig:
+    """The config a view runs: ``config`` (default EnvConfig()) with the convenience overrides applied."""
+    cfg = config if config is not None else EnvConfig()
+    if not isinstance(cfg, EnvConfig):
+        raise TypeError(f"config must be an EnvConfig, got {type(cfg).__name__}")
+    if flight is not None:
+        mode = flight if isinstance(flight, FlightMode) else _flight_mode(flight)
+        cfg = dataclasses.replace(cfg, fleet=dataclasses.replace(cfg.fleet, mode=mode))
+    scenario = cfg.params.scenario
+    if num_ues is not None:
+        scenario = dataclasses.replace(scenario, num_ues=num_ues)
+    if num_uavs is not None:
+        scenario = dataclasses.replace(scenario, num_uavs=num_uavs)
+    if scenario is not cfg.params.scenario:
+        cfg = dataclasses.replace(cfg, params=dataclasses.replace(cfg.params, scenario=scenario))
+    return cfg
+
+
+def _flight_mode(text: str) -> FlightMode:
+    try:
+        return FlightMode(text)
+    except ValueError:
+        choices = ", ".join(m.value for m in FlightMode)
+        raise ValueError(f"flight = {text!r}: must be one of {choices}") from None
+
+
+def check_render_mode(render_mode: str | None) -> None:
+    if render_mode is not None:
+        raise ValueError(f"render_mode = {render_mode!r}: this environment does not render (use None)")
+
+
+def agent_names(layout: Layout) -> tuple[list[str], list[str]]:
+    return [f"ue_{k}" for k in range(layout.num_ues)], [f"uav_{m}" for m in range(layout.num_uavs)]
+
+
+def observation_box(dim: int) -> gym_spaces.Box:
+    # Positions are normalised by X but a UAV may leave the region, so the box is unbounded.
+    return gym_spaces.Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float32)
+
+
+def action_box(dim: int) -> gym_spaces.Box:
+    return gym_spaces.Box(low=0.0, high=1.0, shape=(dim,), dtype=np.float32)
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars -> Python scalars so infos compare and serialise plainly."""
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def agent_infos(info: SlotInfo, episode: EpisodeSummary | None, layout: Layout) -> dict[str, dict]:
+    """Per-agent info dicts of world 0: UE keys without the "ue_" prefix, UAV keys without "uav_"."""
+    world = info.world(0)
+    ue_keys = [key for key in world if key.startswith("ue_")]
+    uav_keys = [key for key in world if key.startswith("uav_")]
+    out: dict[str, dict] = {}
+    summary = episode.world(0) if episode is not None else None
+    for k in range(layout.num_ues):
+        out[f"ue_{k}"] = {key[3:]: _plain(world[key][k]) for key in ue_keys}
+    for m in range(layout.num_uavs):
+        out[f"uav_{m}"] = {key[4:]: _plain(world[key][m]) for key in uav_keys}
+    if summary is not None:
+        for agent_info in out.values():
+            agent_info["episode"] = dict(summary)
+    return out

@@ -1,0 +1,159 @@
+"""The agents' rewards of MODEL.md "Agents": the penalty P, the UE reward and the UAV reward.
+
+Basis: the realised energies (what the slot spent) and the worst-case delay (the robust constraint
+the design is judged on), see mec.outcome.
+
+    P(r, p, q) = 2 - exp(-[(r - p) / q]^+)                   in [1, 2); HINGE or CEILING reads [.]^+
+    UE k:   r_k = -E_k^w P(t_k^wc, t^max, t^max),  E_k^w = E^l_k + E^o_k + omega (E^u_m + E^fly_m), m k's UAV
+    UAV m:  r_m = -(kappa1 E~_m + kappa2 P(||q_m - centroid_m||, d_th, X)) P_T P_o P_c
+            E~_m = mean over its UEs of [E^o + E^l] + varpi (E^u_m + E^fly_m)
+            P_T  = mean over its UEs of P(t_k^wc, t^max, t^max)
+            P_o  = 1 + ||q_m - clip(q_m, 0, X)|| / v_max
+            P_c  = product (or mean) over j != m of P(d_min, ||q_m - q_j||, d_min)
+A UAV serving nobody: E~_m = varpi (E^u_m + E^fly_m), no centroid term, P_T = 1. A safe UAV (every
+neighbour >= d_min away) has P_c = 1 exactly, and so has every UAV when d_min = 0 or M = 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mec.outcome import SlotDecisions, SlotOutcome
+from mec.params import CollisionCombine, PenaltyShape, SystemParams
+
+
+def penalty(r: ArrayLike, p: ArrayLike, q: ArrayLike, shape: PenaltyShape) -> NDArray[np.float64]:
+    """P(r, p, q) = 2 - exp(-[(r - p) / q]^+), elementwise with broadcasting; q > 0.
+
+    HINGE: [x]^+ = max(x, 0). CEILING: max(ceil(x), 0). r = +inf (a task that never finishes) gives 2.
+    """
+    if not isinstance(shape, PenaltyShape):
+        raise ValueError(f"shape = {shape!r}: must be a PenaltyShape")
+    q_arr = np.asarray(q, dtype=np.float64)
+    if np.any(~(q_arr > 0)):
+        raise ValueError("q must be > 0 (it scales the violation)")
+    x = (np.asarray(r, dtype=np.float64) - np.asarray(p, dtype=np.float64)) / q_arr
+    if np.any(np.isnan(x)):
+        raise ValueError("penalty arguments hold NaN")
+    if shape is PenaltyShape.CEILING:
+        x = np.ceil(x)
+    return 2.0 - np.exp(-np.maximum(x, 0.0))
+
+
+@dataclass(frozen=True)
+class RewardTerms:
+    """Rewards and the factors that make them. UE arrays (B, K), UAV arrays (B, M).
+
+    ue_weighted_energy_j: E_k^w. ue_penalty: P(t_k^wc, t^max, t^max). uav_energy_term: E~_m (J).
+    uav_centroid_penalty: P(||q_m - centroid||, d_th, X), 0 for a UAV serving nobody (no such term).
+    uav_deadline_penalty: P_T. uav_region_penalty: P_o. uav_collision_penalty: P_c.
+    """
+
+    ue_reward: NDArray[np.float64]
+    uav_reward: NDArray[np.float64]
+    ue_weighted_energy_j: NDArray[np.float64]
+    ue_penalty: NDArray[np.float64]
+    uav_energy_term: NDArray[np.float64]
+    uav_centroid_penalty: NDArray[np.float64]
+    uav_deadline_penalty: NDArray[np.float64]
+    uav_region_penalty: NDArray[np.float64]
+    uav_collision_penalty: NDArray[np.float64]
+
+
+def collision_penalty(uav_xy_m: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """P_c per UAV: (B, M) from positions (B, M, 2), combined per params.reward.collision_combine."""
+    b, m, _ = uav_xy_m.shape
+    d_min = params.flight.separation_min_m
+    if m < 2 or d_min == 0.0:
+        return np.ones((b, m))
+    diff = uav_xy_m[:, :, None, :] - uav_xy_m[:, None, :, :]
+    dist = np.sqrt(np.einsum("bijc,bijc->bij", diff, diff))
+    pair = penalty(d_min, dist, d_min, params.reward.penalty_shape)  # (B, M, M)
+    off_diagonal = ~np.eye(m, dtype=bool)
+    if params.reward.collision_combine is CollisionCombine.PRODUCT:
+        return np.where(off_diagonal, pair, 1.0).prod(axis=2)
+    return np.where(off_diagonal, pair, 0.0).sum(axis=2) / (m - 1)
+
+
+def compute_rewards(
+    params: SystemParams,
+    outcome: SlotOutcome,
+    decisions: SlotDecisions,
+    ue_xy_m: NDArray,
+    uav_xy_m: NDArray,
+    energy_fly_j: NDArray,
+) -> RewardTerms:
+    """Every UE's and UAV's reward for one slot (see the module docstring).
+
+    ue_xy_m: (B, K, 2); uav_xy_m: (B, M, 2), the positions the reward scores (the caller passes the true
+    positions at the end of the slot); energy_fly_j: (B, M) propulsion energy of the slot, joules.
+    """
+    ue = np.asarray(ue_xy_m, dtype=np.float64)
+    uav = np.asarray(uav_xy_m, dtype=np.float64)
+    fly = np.asarray(energy_fly_j, dtype=np.float64)
+    b, k = outcome.delay_wc_s.shape
+    m = outcome.num_served.shape[1]
+    assoc = np.asarray(decisions.association)
+    for name, got, want in (
+        ("ue_xy_m", ue.shape, (b, k, 2)),
+        ("uav_xy_m", uav.shape, (b, m, 2)),
+        ("energy_fly_j", fly.shape, (b, m)),
+        ("decisions.association", assoc.shape, (b, k)),
+    ):
+        if got != want:
+            raise ValueError(f"{name} must have shape {want}, got {got}")
+    if not (np.all(np.isfinite(uav)) and np.all(np.isfinite(ue))):
+        raise ValueError("ue_xy_m and uav_xy_m must be finite")
+    if not np.all(np.isfinite(fly)) or np.any(fly < 0):
+        raise ValueError("energy_fly_j must be finite and >= 0")
+    rw = params.reward
+    t_max = params.deadline_s
+
+    uav_energy_j = outcome.energy_uav_compute_j + fly  # E^u_m + E^fly_m, (B, M)
+    ue_energy_j = outcome.energy_local_j + outcome.energy_offload_j  # E^l + E^o, (B, K)
+    ue_penalty = penalty(outcome.delay_wc_s, t_max, t_max, rw.penalty_shape)
+    ue_weighted = ue_energy_j + rw.energy_weight * uav_energy_j[np.arange(b)[:, None], assoc]
+    ue_reward = -ue_weighted * ue_penalty
+
+    served = assoc[:, :, None] == np.arange(m)  # (B, K, M)
+    count = outcome.num_served.astype(np.float64)
+    has_ues = count > 0
+    per_ue = np.maximum(count, 1.0)
+
+    def mean_over_served(x: NDArray) -> NDArray:
+        return np.where(served, x[:, :, None], 0.0).sum(axis=1) / per_ue
+
+    energy_term = mean_over_served(ue_energy_j) + rw.uav_energy_weight * uav_energy_j
+    centroid = np.einsum("bkm,bkc->bmc", served.astype(np.float64), ue) / per_ue[..., None]
+    centroid_dist = np.linalg.norm(uav - centroid, axis=-1)
+    centroid_penalty = np.where(
+        has_ues, penalty(centroid_dist, rw.centroid_threshold_m, params.region_size_m, rw.penalty_shape), 0.0
+    )
+    deadline_penalty = np.where(has_ues, mean_over_served(ue_penalty), 1.0)
+    outside = np.linalg.norm(uav - np.clip(uav, 0.0, params.region_size_m), axis=-1)
+    region_penalty = 1.0 + outside / params.flight.speed_max_mps
+    collision = collision_penalty(uav, params)
+    # kappa1 = 0 drops the energy term; written out so that an infinite energy cannot make 0 * inf.
+    scaled_energy = (
+        rw.uav_energy_coef * energy_term if rw.uav_energy_coef != 0 else np.zeros_like(energy_term)
+    )
+    uav_reward = (
+        -(scaled_energy + rw.uav_distance_coef * centroid_penalty)
+        * deadline_penalty
+        * region_penalty
+        * collision
+    )
+    return RewardTerms(
+        ue_reward=ue_reward,
+        uav_reward=uav_reward,
+        ue_weighted_energy_j=ue_weighted,
+        ue_penalty=ue_penalty,
+        uav_energy_term=energy_term,
+        uav_centroid_penalty=centroid_penalty,
+        uav_deadline_penalty=deadline_penalty,
+        uav_region_penalty=region_penalty,
+        uav_collision_penalty=collision,
+    )

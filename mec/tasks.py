@@ -1,0 +1,79 @@
+"""The tasks of one slot: sizes, types and (uncertain) complexities, one task per UE per world.
+
+MODEL.md "Computing": D_k = (d_k, c_z), d_k ~ U[D_min, D_max] drawn each slot, the type z uniform over
+the Z types, the true complexity c = c_hat_z + Delta with |Delta| <= eps_z. Delta is drawn uniformly
+inside its bound, per task (the paper bounds it and says nothing of its law; uniform is the
+least-informative law on the bound). The planner only knows c_hat_z and eps_z, so it plans with the
+worst case c_wc = c_hat_z + eps_z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mec.params import SystemParams
+
+
+@dataclass(frozen=True)
+class TaskBatch:
+    """One task per UE per world. Every array is (B, K).
+
+    size_bits: d_k in bits. type_idx: z in [0, Z), int64. complexity_hat_cpb: c_hat of the type, cycles
+    per bit. complexity_true_cpb: c = c_hat + Delta, the complexity the CPUs really spend.
+    complexity_error_cpb: eps_z (scalar), the bound on |Delta|.
+    """
+
+    size_bits: NDArray[np.float64]
+    type_idx: NDArray[np.int64]
+    complexity_hat_cpb: NDArray[np.float64]
+    complexity_true_cpb: NDArray[np.float64]
+    complexity_error_cpb: float
+
+    def __post_init__(self) -> None:
+        shape = np.shape(self.size_bits)
+        if len(shape) != 2:
+            raise ValueError(f"TaskBatch.size_bits must be (B, K), got shape {shape}")
+        for name in ("type_idx", "complexity_hat_cpb", "complexity_true_cpb"):
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(
+                    f"TaskBatch.{name} must have the shape of size_bits {shape}, "
+                    f"got {np.shape(getattr(self, name))}"
+                )
+        if not np.issubdtype(np.asarray(self.type_idx).dtype, np.integer):
+            raise ValueError(
+                f"TaskBatch.type_idx must hold integers, got dtype {np.asarray(self.type_idx).dtype}"
+            )
+        for name in ("size_bits", "complexity_hat_cpb", "complexity_true_cpb"):
+            value = np.asarray(getattr(self, name))
+            if not np.all(np.isfinite(value)) or np.any(value <= 0):
+                raise ValueError(f"TaskBatch.{name} must be finite and > 0 everywhere")
+        eps = self.complexity_error_cpb
+        if isinstance(eps, bool) or not isinstance(eps, int | float) or not np.isfinite(eps) or eps < 0:
+            raise ValueError(f"TaskBatch.complexity_error_cpb = {eps!r}: must be a finite number >= 0")
+
+    @property
+    def complexity_wc_cpb(self) -> NDArray[np.float64]:
+        """c_wc = c_hat + eps_z: (B, K) cycles per bit, the complexity the robust plan budgets for."""
+        return self.complexity_hat_cpb + self.complexity_error_cpb
+
+
+def draw_tasks(rng: np.random.Generator, batch: int, params: SystemParams) -> TaskBatch:
+    """Draw one slot's tasks for `batch` worlds of params.num_ues UEs (see the module docstring)."""
+    if isinstance(batch, bool) or not isinstance(batch, int | np.integer) or batch < 1:
+        raise ValueError(f"batch = {batch!r}: must be an integer >= 1")
+    t = params.tasks
+    shape = (batch, params.num_ues)
+    size_bits = rng.uniform(t.size_min_bits, t.size_max_bits, size=shape)
+    type_idx = rng.integers(0, t.num_types, size=shape, dtype=np.int64)
+    c_hat = t.complexity_hat_cpb[type_idx]
+    delta = rng.uniform(-t.complexity_error_cpb, t.complexity_error_cpb, size=shape)
+    return TaskBatch(
+        size_bits=size_bits,
+        type_idx=type_idx,
+        complexity_hat_cpb=c_hat,
+        complexity_true_cpb=c_hat + delta,
+        complexity_error_cpb=float(t.complexity_error_cpb),
+    )

@@ -1,0 +1,71 @@
+"""Checkpoints: written atomically, read with ``torch.load(weights_only=True)``, refused clearly when wrong.
+
+A checkpoint holds only tensors, dicts, lists, strings and numbers, so that the safe loader reads it: the
+config as its JSON text, both groups' modules and optimisers, the torch RNG state, the iteration count and
+the metrics history (so a resumed run rewrites metrics.csv exactly). A file that is not a checkpoint,
+is cut short, or was made for another configuration is refused with a message that says which.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rl.config import TrainConfig, config_differences
+from uavflight.atomic import write_bytes_atomic
+
+FORMAT = "uavmec-checkpoint-v1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be used; the message says why."""
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """torch.save into memory, then an atomic replace of path."""
+    buffer = io.BytesIO()
+    torch.save({"format": FORMAT, **payload}, buffer)
+    write_bytes_atomic(Path(path), buffer.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """The checkpoint's payload, read with weights_only=True; CheckpointError if it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path}: no such file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError, ValueError, OSError) as exc:
+        raise CheckpointError(
+            f"checkpoint {path}: not a readable torch checkpoint (corrupt or truncated): {exc}"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f"checkpoint {path}: not a uavmec checkpoint (format {found!r}, expected {FORMAT!r})")
+    for key in ("config_json", "iteration", "ue", "uav"):
+        if key not in payload:
+            raise CheckpointError(f"checkpoint {path}: incomplete, missing {key!r}")
+    return payload
+
+
+def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
+    try:
+        return TrainConfig.from_json(payload["config_json"])
+    except ValueError as exc:
+        raise CheckpointError(f"checkpoint {path}: its config does not read back: {exc}") from None
+
+
+def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path) -> None:
+    """Refuse to resume from a checkpoint made for another configuration, naming what differs."""
+    diffs = config_differences(saved, current)
+    if diffs:
+        listed = "; ".join(diffs[:8]) + ("; ..." if len(diffs) > 8 else "")
+        raise CheckpointError(
+            f"checkpoint {path} was made for another configuration (saved != now): {listed}. "
+            "Resume with the command that started the run, or start a new --out."
+        )

@@ -1,0 +1,117 @@
+"""The training configuration: one frozen dataclass that the CLI fills and every run folder holds whole.
+
+Defaults are the paper's: b-MAPPO, 300 episodes of 200 slots on the Table I scenario, the paper's
+kinematics (``--flight ideal``); the README's main job adds ``--flight ruckig``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from mec.config_io import from_jsonable, to_jsonable, with_overrides
+from mec.core import EnvConfig
+from rl.distributions import PolicyDistribution
+from rl.mappo import MappoConfig
+from uavflight.checks import require_enum, require_int_at_least
+
+
+class Algo(Enum):
+    """b-MAPPO (Beta policy, the paper's) or Pure-MAPPO (Gaussian policy, clipped by the environment)."""
+
+    BMAPPO = "bmappo"
+    MAPPO = "mappo"
+
+    @property
+    def distribution(self) -> PolicyDistribution:
+        return PolicyDistribution.BETA if self is Algo.BMAPPO else PolicyDistribution.GAUSSIAN
+
+
+class Device(Enum):
+    CPU = "cpu"
+    CUDA = "cuda"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run is: algorithm, budget, seed, environment, PPO hyper-parameters."""
+
+    algo: Algo = Algo.BMAPPO
+    episodes: int = 300  # paper Sec. V: Mt = 300 episodes (of params.scenario.num_slots = 200 steps)
+    # Worlds stepped together; each iteration is one episode in each, then one PPO update.
+    n_envs: int = 4
+    seed: int = 0
+    device: Device = Device.CPU
+    eval_episodes: int = 10  # deterministic evaluation at the end of training (summary.json)
+    torch_threads: int = 1  # small MLPs: one thread beats two that fight the environment for the cores
+    env: EnvConfig = field(default_factory=EnvConfig)
+    mappo: MappoConfig = field(default_factory=MappoConfig)
+
+    def __post_init__(self) -> None:
+        require_enum(self, "algo", Algo)
+        require_enum(self, "device", Device)
+        for name in ("episodes", "n_envs", "eval_episodes", "torch_threads"):
+            require_int_at_least(self, name, 1)
+        require_int_at_least(self, "seed", 0)
+        if self.episodes % self.n_envs:
+            raise ValueError(
+                f"TrainConfig.episodes = {self.episodes} is not a multiple of n_envs = {self.n_envs}: each "
+                f"iteration runs one episode in each of the n_envs worlds"
+            )
+
+    @property
+    def iterations(self) -> int:
+        return self.episodes // self.n_envs
+
+    def to_json(self) -> str:
+        return json.dumps(to_jsonable(self), indent=2)
+
+    @classmethod
+    def from_json(cls, text: str) -> TrainConfig:
+        return from_jsonable(cls, json.loads(text))
+
+    @classmethod
+    def from_file(cls, path: Path) -> TrainConfig:
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ValueError(f"config file {path}: cannot read it ({exc.strerror})") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"config file {path}: not JSON ({exc})") from None
+        return from_jsonable(cls, data)
+
+    def overridden(self, overrides: dict[str, Any]) -> TrainConfig:
+        return with_overrides(self, overrides)
+
+
+def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted paths where two configs differ, each with both values."""
+    out = []
+    ja, jb = to_jsonable(a), to_jsonable(b)
+
+    def walk(x: Any, y: Any, path: str) -> None:
+        if isinstance(x, dict) and isinstance(y, dict):
+            for key in sorted(set(x) | set(y)):
+                walk(x.get(key), y.get(key), f"{path}.{key}" if path else key)
+        elif x != y:
+            out.append(f"{path}: {x!r} != {y!r}")
+
+    walk(ja, jb, prefix)
+    return out
+
+
+def suggest(name: str, choices: list[str]) -> str:
+    close = difflib.get_close_matches(name, choices, n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def replace_env(config: TrainConfig, **changes: Any) -> TrainConfig:
+    """config with fields of its EnvConfig replaced (params=..., fleet=...)."""
+    return dataclasses.replace(config, env=dataclasses.replace(config.env, **changes))

@@ -1,0 +1,200 @@
+"""MAPPO for one agent group: a shared actor, a centralised critic on (global state, agent id), PPO updates.
+
+As the MAPPO reference implementation (Yu et al. 2022, on-policy/) does it: PPO clipping of the
+probability ratio, an entropy bonus, value normalisation (ValueNorm; advantages come from de-normalised
+values), clipping of the value change, Huber value loss, advantage normalisation per batch, gradient-norm
+clipping, separate Adam optimisers for actor and critic. The paper's two groups (UEs, UAVs) are two
+instances of ``MappoGroup``; b-MAPPO and Pure-MAPPO differ only in the actor's distribution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from rl.distributions import PolicyDistribution
+from rl.networks import Actor, Critic
+from rl.normalization import ValueNorm
+from uavflight.checks import require_in_range, require_int_at_least, require_positive
+
+
+@dataclass(frozen=True)
+class MappoConfig:
+    """PPO hyper-parameters (paper Sec. V where it gives them, else the MAPPO reference's defaults)."""
+
+    learning_rate: float = 5e-4  # paper Sec. V
+    gamma: float = 0.98  # paper Sec. V
+    gae_lambda: float = 0.95  # MAPPO reference
+    clip_ratio: float = 0.2  # MAPPO reference
+    value_clip: float = 0.2  # MAPPO reference (on normalised values)
+    entropy_coef: float = 0.01  # MAPPO reference
+    value_coef: float = 1.0  # MAPPO reference
+    huber_delta: float = 10.0  # MAPPO reference
+    max_grad_norm: float = 10.0  # MAPPO reference
+    epochs: int = 5
+    minibatches: int = 2
+    ue_hidden: tuple[int, ...] = (64, 64)
+    uav_hidden: tuple[int, ...] = (128, 128)
+    critic_hidden: tuple[int, ...] = (128, 128)
+    gaussian_init_std: float = 0.3
+    reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
+
+    def __post_init__(self) -> None:
+        require_positive(
+            self,
+            (
+                "learning_rate",
+                "clip_ratio",
+                "value_clip",
+                "huber_delta",
+                "max_grad_norm",
+                "gaussian_init_std",
+                "reward_clip",
+            ),
+        )
+        require_in_range(self, "gamma", 0.0, 1.0)
+        require_in_range(self, "gae_lambda", 0.0, 1.0)
+        require_in_range(self, "entropy_coef", 0.0, 1.0)
+        require_in_range(self, "value_coef", 0.0, 100.0)
+        require_int_at_least(self, "epochs", 1)
+        require_int_at_least(self, "minibatches", 1)
+        for name in ("ue_hidden", "uav_hidden", "critic_hidden"):
+            widths = getattr(self, name)
+            if not widths or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in widths):
+                raise ValueError(f"MappoConfig.{name} = {widths!r}: must be a non-empty tuple of widths >= 1")
+
+
+@dataclass
+class GroupBatch:
+    """One group's rollout, flattened over (time, world, agent) for the update.
+
+    obs (N, obs_dim), critic_in (N, state_dim + n_agents), actions (N, action_dim), logp (N,),
+    values_norm (N,) the critic's normalised values at rollout, advantages (N,), returns (N,).
+    """
+
+    obs: torch.Tensor
+    critic_in: torch.Tensor
+    actions: torch.Tensor
+    logp: torch.Tensor
+    values_norm: torch.Tensor
+    advantages: torch.Tensor
+    returns: torch.Tensor
+
+
+@dataclass(frozen=True)
+class UpdateStats:
+    policy_loss: float
+    value_loss: float
+    entropy: float
+    approx_kl: float
+    clip_fraction: float
+    grad_norm_actor: float
+    grad_norm_critic: float
+
+
+def _huber(x: torch.Tensor, delta: float) -> torch.Tensor:
+    a = x.abs()
+    return torch.where(a <= delta, 0.5 * x**2, delta * (a - 0.5 * delta))
+
+
+class MappoGroup(nn.Module):
+    """Actor, critic, value normaliser and optimisers of one homogeneous agent group."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        state_dim: int,
+        num_agents: int,
+        hidden: tuple[int, ...],
+        distribution: PolicyDistribution,
+        config: MappoConfig,
+    ) -> None:
+        super().__init__()
+        self.config = config
+        self.num_agents = num_agents
+        self.actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
+        self.critic = Critic(state_dim + num_agents, config.critic_hidden)
+        self.value_norm = ValueNorm()
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.learning_rate, eps=1e-5)
+        self.register_buffer("agent_ids", torch.eye(num_agents))
+
+    def critic_input(self, state: torch.Tensor) -> torch.Tensor:
+        """state (..., state_dim) -> (..., n_agents, state_dim + n_agents): the state with each agent's id."""
+        shape = (*state.shape[:-1], self.num_agents, state.shape[-1])
+        ids = self.agent_ids.expand(*state.shape[:-1], self.num_agents, self.num_agents)
+        return torch.cat((state.unsqueeze(-2).expand(shape), ids), dim=-1)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (..., obs_dim) -> (actions (..., action_dim), log-probabilities (...))."""
+        dist = self.actor(obs)
+        actions = self.actor.mode(dist) if deterministic else dist.sample()
+        return actions, dist.log_prob(self.actor.prepare(actions))
+
+    @torch.no_grad()
+    def values(self, critic_in: torch.Tensor) -> torch.Tensor:
+        """Normalised values (...) for critic inputs (..., in_dim)."""
+        return self.critic(critic_in)
+
+    def update(self, batch: GroupBatch, generator: torch.Generator | None = None) -> UpdateStats:
+        """PPO epochs over the batch in random minibatches; returns the last epoch's means."""
+        cfg = self.config
+        n = batch.obs.shape[0]
+        adv = batch.advantages
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        sums = dict.fromkeys(UpdateStats.__dataclass_fields__, 0.0)
+        count = 0
+        for _ in range(cfg.epochs):
+            order = torch.randperm(n, generator=generator)
+            for chunk in order.chunk(cfg.minibatches):
+                stats = self._minibatch_step(batch, adv, chunk)
+                for key, value in stats.items():
+                    sums[key] += value
+                count += 1
+        return UpdateStats(**{key: value / count for key, value in sums.items()})
+
+    def _minibatch_step(self, batch: GroupBatch, adv: torch.Tensor, idx: torch.Tensor) -> dict[str, float]:
+        cfg = self.config
+        dist = self.actor(batch.obs[idx])
+        logp = dist.log_prob(self.actor.prepare(batch.actions[idx]))
+        log_ratio = logp - batch.logp[idx]
+        ratio = log_ratio.exp()
+        a = adv[idx]
+        surrogate = torch.min(ratio * a, ratio.clamp(1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio) * a)
+        entropy = dist.entropy().mean()
+        policy_loss = -surrogate.mean() - cfg.entropy_coef * entropy
+
+        self.actor_opt.zero_grad()
+        policy_loss.backward()
+        grad_actor = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
+        self.actor_opt.step()
+
+        returns = batch.returns[idx]
+        self.value_norm.update(returns)
+        target = self.value_norm.normalize(returns)
+        old = batch.values_norm[idx]
+        new = self.critic(batch.critic_in[idx])
+        clipped = old + (new - old).clamp(-cfg.value_clip, cfg.value_clip)
+        value_loss = torch.max(_huber(target - new, cfg.huber_delta), _huber(target - clipped, cfg.huber_delta)).mean()
+
+        self.critic_opt.zero_grad()
+        (cfg.value_coef * value_loss).backward()
+        grad_critic = nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+        self.critic_opt.step()
+
+        with torch.no_grad():
+            approx_kl = ((ratio - 1.0) - log_ratio).mean()
+            clip_fraction = ((ratio - 1.0).abs() > cfg.clip_ratio).float().mean()
+        return {
+            "policy_loss": policy_loss.item(),
+            "value_loss": value_loss.item(),
+            "entropy": entropy.item(),
+            "approx_kl": float(approx_kl),
+            "clip_fraction": float(clip_fraction),
+            "grad_norm_actor": float(grad_actor),
+            "grad_norm_critic": float(grad_critic),
+        }

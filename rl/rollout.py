@@ -1,0 +1,134 @@
+"""Driving the batched core for one episode of B worlds: with the learning policies (and recording what
+PPO needs), or with any controller for evaluation.
+
+The order is the paper's (Algorithm 1): the UE policy acts on the UEs' observations, then the UAV policy
+acts on the UAVs' observations, which show this slot's UE decisions. Each group's critic values the
+global state at its own decision point.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from mec.core import MecCore
+from mec.episode_stats import EpisodeSummary
+from rl.mappo import MappoGroup
+
+
+class Controller(Protocol):
+    """Anything that picks actions for both groups from the core's current slot."""
+
+    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray: ...
+
+    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class GroupTrace:
+    """One group's rollout, (T, B, n, ...) tensors, float32."""
+
+    obs: list[torch.Tensor] = field(default_factory=list)
+    state: list[torch.Tensor] = field(default_factory=list)
+    actions: list[torch.Tensor] = field(default_factory=list)
+    logp: list[torch.Tensor] = field(default_factory=list)
+    values_norm: list[torch.Tensor] = field(default_factory=list)
+    rewards: list[torch.Tensor] = field(default_factory=list)
+
+    def stacked(self, name: str) -> torch.Tensor:
+        return torch.stack(getattr(self, name))
+
+
+@dataclass
+class RolloutTimes:
+    """Where a rollout's wall time went (seconds)."""
+
+    env_s: float = 0.0
+    inference_s: float = 0.0
+
+
+@dataclass
+class Rollout:
+    ue: GroupTrace
+    uav: GroupTrace
+    episode: EpisodeSummary
+    times: RolloutTimes
+    steps: int
+
+
+class PolicyController:
+    """The two learning groups as a Controller (stochastic for training, mean actions for evaluation)."""
+
+    def __init__(self, ue: MappoGroup, uav: MappoGroup, deterministic: bool) -> None:
+        self.ue, self.uav, self.deterministic = ue, uav, deterministic
+
+    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
+        actions, _ = self.ue.act(torch.from_numpy(obs), self.deterministic)
+        return actions.numpy()
+
+    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
+        actions, _ = self.uav.act(torch.from_numpy(obs), self.deterministic)
+        return actions.numpy()
+
+
+def run_episode(core: MecCore, controller: Controller, seed: int) -> EpisodeSummary:
+    """One episode of every world of the core under a controller; its per-world summary."""
+    core.reset(seed)
+    while True:
+        core.act_ues(controller.ue_actions(core, core.ue_observations()))
+        result = core.act_uavs(controller.uav_actions(core, core.uav_observations()))
+        if result.truncated:
+            assert result.episode is not None
+            return result.episode
+
+
+def collect_rollout(core: MecCore, ue: MappoGroup, uav: MappoGroup, seed: int, reward_clip: float) -> Rollout:
+    """One training episode in every world, sampling both policies and recording their traces.
+
+    Rewards are clipped to [-reward_clip, reward_clip] for learning (paper Sec. V); the episode summary
+    keeps the unclipped figures.
+    """
+    times = RolloutTimes()
+    t0 = time.perf_counter()
+    core.reset(seed)
+    times.env_s += time.perf_counter() - t0
+    ue_trace, uav_trace = GroupTrace(), GroupTrace()
+    steps = 0
+    while True:
+        t0 = time.perf_counter()
+        ue_obs = torch.from_numpy(core.ue_observations())
+        ue_state = torch.from_numpy(core.state())
+        t1 = time.perf_counter()
+        ue_actions, ue_logp = ue.act(ue_obs)
+        ue_values = ue.values(ue.critic_input(ue_state))
+        t2 = time.perf_counter()
+        core.act_ues(ue_actions.numpy())
+        uav_obs = torch.from_numpy(core.uav_observations())
+        uav_state = torch.from_numpy(core.state())
+        t3 = time.perf_counter()
+        uav_actions, uav_logp = uav.act(uav_obs)
+        uav_values = uav.values(uav.critic_input(uav_state))
+        t4 = time.perf_counter()
+        result = core.act_uavs(uav_actions.numpy())
+        t5 = time.perf_counter()
+        times.env_s += (t1 - t0) + (t3 - t2) + (t5 - t4)
+        times.inference_s += (t2 - t1) + (t4 - t3)
+        for trace, obs, state, actions, logp, values, rewards in (
+            (ue_trace, ue_obs, ue_state, ue_actions, ue_logp, ue_values, result.ue_reward),
+            (uav_trace, uav_obs, uav_state, uav_actions, uav_logp, uav_values, result.uav_reward),
+        ):
+            trace.obs.append(obs)
+            trace.state.append(state)
+            trace.actions.append(actions)
+            trace.logp.append(logp)
+            trace.values_norm.append(values)
+            clipped = np.clip(rewards, -reward_clip, reward_clip).astype(np.float32)
+            trace.rewards.append(torch.from_numpy(clipped))
+        steps += 1
+        if result.truncated:
+            assert result.episode is not None
+            return Rollout(ue_trace, uav_trace, result.episode, times, steps)

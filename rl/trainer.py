@@ -1,0 +1,346 @@
+"""The training loop, top to bottom: rollouts in B worlds, GAE, PPO updates of both groups, metrics,
+checkpoints, and a deterministic evaluation at the end.
+
+Reproducibility: iteration i resets the worlds with a seed derived from (seed, i), and the torch RNG
+state is saved with every checkpoint, so a run resumed from its checkpoint continues exactly as the
+uninterrupted run would have (the tests compare the two).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mec.config_io import to_jsonable, write_json_atomic
+from mec.core import MecCore
+from mec.episode_stats import SUMMARY_KEYS, EpisodeSummary
+from rl.checkpoint import (
+    CheckpointError,
+    checkpoint_config,
+    load_checkpoint,
+    require_same_config,
+    save_checkpoint,
+)
+from rl.config import Device, TrainConfig
+from rl.gae import gae
+from rl.mappo import GroupBatch, MappoGroup, UpdateStats
+from rl.rollout import GroupTrace, PolicyController, collect_rollout, run_episode
+from uavflight.atomic import write_bytes_atomic
+
+CHECKPOINT = "checkpoint.pt"
+BEST_CHECKPOINT = "checkpoint_best.pt"
+METRICS = "metrics.csv"
+CONFIG = "config.json"
+SUMMARY = "summary.json"
+
+LOSS_KEYS = tuple(UpdateStats.__dataclass_fields__)
+METRIC_COLUMNS = (
+    "episode",
+    "iteration",
+    "world",
+    "env_steps",
+    *SUMMARY_KEYS,
+    "sps",
+    "wall_s",
+    "env_share",
+    "inference_share",
+    "update_share",
+    *(f"ue_{k}" for k in LOSS_KEYS),
+    *(f"uav_{k}" for k in LOSS_KEYS),
+)
+
+
+def derived_seed(seed: int, *stream: int) -> int:
+    """A seed for one iteration (or evaluation) of a run, independent across streams."""
+    return int(np.random.SeedSequence([seed, *stream]).generate_state(1)[0])
+
+
+EVAL_STREAM = 1_000_003  # stream id for the final evaluation's worlds, apart from any iteration
+
+
+def seed_everything(seed: int) -> None:
+    """The one place the run's global RNGs are seeded (numpy draws use per-iteration generators)."""
+    torch.manual_seed(seed)
+
+
+def build_groups(config: TrainConfig, core: MecCore) -> tuple[MappoGroup, MappoGroup]:
+    layout = core.layout
+    dist = config.algo.distribution
+    cfg = config.mappo
+    ue = MappoGroup(layout.ue_obs_dim, layout.ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg)
+    uav = MappoGroup(
+        layout.uav_obs_dim, layout.uav_action_dim, layout.state_dim, layout.num_uavs, cfg.uav_hidden, dist, cfg
+    )
+    return ue, uav
+
+
+def group_batch(group: MappoGroup, trace: GroupTrace, gamma: float, lam: float) -> GroupBatch:
+    """A trace (T, B, n, ...) -> GAE -> a flat batch for the PPO update."""
+    obs = trace.stacked("obs")  # (T, B, n, d)
+    state = trace.stacked("state")  # (T, B, s)
+    values_norm = trace.stacked("values_norm")  # (T, B, n)
+    rewards = trace.stacked("rewards")
+    values = group.value_norm.denormalize(values_norm)
+    advantages, returns = gae(rewards, values, gamma, lam)
+    critic_in = group.critic_input(state)  # (T, B, n, s + n)
+    flat = obs.shape[0] * obs.shape[1] * obs.shape[2]
+    return GroupBatch(
+        obs=obs.reshape(flat, -1),
+        critic_in=critic_in.reshape(flat, -1),
+        actions=trace.stacked("actions").reshape(flat, -1),
+        logp=trace.stacked("logp").reshape(flat),
+        values_norm=values_norm.reshape(flat),
+        advantages=advantages.reshape(flat),
+        returns=returns.reshape(flat),
+    )
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    history: list[dict[str, float]]
+    evaluation: dict[str, Any]
+    wall_s: float
+
+
+def _metrics_csv(history: list[dict[str, float]]) -> bytes:
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=METRIC_COLUMNS, extrasaction="raise", lineterminator="\n")
+    writer.writeheader()
+    for row in history:
+        writer.writerow(row)
+    return text.getvalue().encode()
+
+
+def _episode_rows(
+    episode: EpisodeSummary, iteration: int, config: TrainConfig, timings: dict[str, float], losses: dict[str, float]
+) -> list[dict[str, float]]:
+    rows = []
+    slots = episode.slots
+    for w in range(config.n_envs):
+        number = iteration * config.n_envs + w + 1
+        row = {"episode": number, "iteration": iteration + 1, "world": w, "env_steps": number * slots}
+        row.update(episode.world(w))
+        row.pop("slots")
+        row.update(timings)
+        row.update(losses)
+        rows.append(row)
+    return rows
+
+
+class Trainer:
+    """One training run in one run folder (see the module docstring)."""
+
+    def __init__(self, config: TrainConfig, out_dir: Path, *, resume: bool = False, progress: bool = True) -> None:
+        self.config = config
+        self.out_dir = Path(out_dir)
+        self.progress = progress
+        if config.device is Device.CUDA and not torch.cuda.is_available():
+            raise ValueError("device = cuda: no CUDA device is available here (use --device cpu)")
+        self.device = torch.device(config.device.value)
+        torch.set_num_threads(config.torch_threads)
+        self.core = MecCore(config.env, num_worlds=config.n_envs)
+        seed_everything(config.seed)
+        self.ue, self.uav = build_groups(config, self.core)
+        self.history: list[dict[str, float]] = []
+        self.start_iteration = 0
+        self.best_reward = -float("inf")
+        checkpoint = self.out_dir / CHECKPOINT
+        if resume:
+            self._resume(checkpoint)
+        elif checkpoint.exists():
+            raise ValueError(
+                f"{self.out_dir} already holds a run ({CHECKPOINT}); "
+                "pass --resume to continue it or choose another --out"
+            )
+
+    # -- checkpoints -----------------------------------------------------------------------------------
+    def _payload(self, iteration: int) -> dict[str, Any]:
+        return {
+            "config_json": self.config.to_json(),
+            "iteration": iteration,
+            "ue": self.ue.state_dict(),
+            "uav": self.uav.state_dict(),
+            "ue_opt": {"actor": self.ue.actor_opt.state_dict(), "critic": self.ue.critic_opt.state_dict()},
+            "uav_opt": {"actor": self.uav.actor_opt.state_dict(), "critic": self.uav.critic_opt.state_dict()},
+            "torch_rng": torch.get_rng_state(),
+            "history": self.history,
+            "best_reward": self.best_reward,
+        }
+
+    def _resume(self, path: Path) -> None:
+        payload = load_checkpoint(path)
+        require_same_config(checkpoint_config(payload, path), self.config, path)
+        try:
+            self.ue.load_state_dict(payload["ue"])
+            self.uav.load_state_dict(payload["uav"])
+            self.ue.actor_opt.load_state_dict(payload["ue_opt"]["actor"])
+            self.ue.critic_opt.load_state_dict(payload["ue_opt"]["critic"])
+            self.uav.actor_opt.load_state_dict(payload["uav_opt"]["actor"])
+            self.uav.critic_opt.load_state_dict(payload["uav_opt"]["critic"])
+            torch.set_rng_state(payload["torch_rng"])
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise CheckpointError(f"checkpoint {path}: its networks do not fit this configuration: {exc}") from None
+        self.history = list(payload["history"])
+        self.start_iteration = int(payload["iteration"])
+        self.best_reward = float(payload["best_reward"])
+
+    # -- the loop --------------------------------------------------------------------------------------
+    def run(self, stop_after_iterations: int | None = None) -> TrainResult:
+        """Train to the configured episode count (or stop early after some iterations, for tests)."""
+        cfg = self.config
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(self.out_dir / CONFIG, (cfg.to_json() + "\n").encode())
+        writer = self._tensorboard()
+        bar = self._progress_bar()
+        started = time.perf_counter()
+        last = (
+            cfg.iterations
+            if stop_after_iterations is None
+            else min(cfg.iterations, self.start_iteration + stop_after_iterations)
+        )
+        try:
+            for iteration in range(self.start_iteration, last):
+                rows = self._iteration(iteration)
+                self.history.extend(rows)
+                self._log(writer, bar, rows)
+                mean_reward = float(np.mean([r["ue_reward"] for r in rows]))
+                save_checkpoint(self.out_dir / CHECKPOINT, self._payload(iteration + 1))
+                if mean_reward > self.best_reward:
+                    self.best_reward = mean_reward
+                    save_checkpoint(self.out_dir / BEST_CHECKPOINT, self._payload(iteration + 1))
+                write_bytes_atomic(self.out_dir / METRICS, _metrics_csv(self.history))
+        finally:
+            if bar is not None:
+                bar.close()
+            if writer is not None:
+                writer.close()
+        evaluation: dict[str, Any] = {}
+        if last == cfg.iterations:
+            evaluation = self.evaluate()
+            write_json_atomic(
+                self.out_dir / SUMMARY,
+                {
+                    "algo": cfg.algo.value,
+                    "flight": cfg.env.flight.value,
+                    "episodes": cfg.episodes,
+                    "seed": cfg.seed,
+                    "train_wall_s": time.perf_counter() - started,
+                    "last_iteration": {
+                        k: float(np.mean([r[k] for r in self.history[-cfg.n_envs :]])) for k in SUMMARY_KEYS
+                    },
+                    "evaluation": evaluation,
+                },
+            )
+        return TrainResult(self.out_dir, self.history, evaluation, time.perf_counter() - started)
+
+    def _iteration(self, iteration: int) -> list[dict[str, float]]:
+        cfg = self.config
+        t0 = time.perf_counter()
+        rollout = collect_rollout(
+            self.core, self.ue, self.uav, derived_seed(cfg.seed, iteration), cfg.mappo.reward_clip
+        )
+        t1 = time.perf_counter()
+        losses: dict[str, float] = {}
+        for name, group, trace in (("ue", self.ue, rollout.ue), ("uav", self.uav, rollout.uav)):
+            batch = group_batch(group, trace, cfg.mappo.gamma, cfg.mappo.gae_lambda)
+            stats = group.update(batch)
+            losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
+        t2 = time.perf_counter()
+        wall = t2 - t0
+        timings = {
+            "sps": rollout.steps * cfg.n_envs / wall,
+            "wall_s": wall,
+            "env_share": rollout.times.env_s / wall,
+            "inference_share": rollout.times.inference_s / wall,
+            "update_share": (t2 - t1) / wall,
+        }
+        return _episode_rows(rollout.episode, iteration, cfg, timings, losses)
+
+    def evaluate(self, episodes: int | None = None) -> dict[str, Any]:
+        """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
+        n = episodes or self.config.eval_episodes
+        core = MecCore(self.config.env, num_worlds=n)
+        summary = run_episode(
+            core, PolicyController(self.ue, self.uav, deterministic=True), derived_seed(self.config.seed, EVAL_STREAM)
+        )
+        core.fleet.close()
+        return summarise(summary)
+
+    # -- logging ---------------------------------------------------------------------------------------
+    def _tensorboard(self) -> Any:
+        from torch.utils.tensorboard import SummaryWriter
+
+        purge = self.start_iteration * self.config.n_envs * self.config.env.params.scenario.num_slots or None
+        return SummaryWriter(str(self.out_dir / "tb"), purge_step=purge)
+
+    def _progress_bar(self) -> Any:
+        if not self.progress:
+            return None
+        from tqdm import tqdm
+
+        cfg = self.config
+        return tqdm(
+            total=cfg.episodes,
+            initial=self.start_iteration * cfg.n_envs,
+            unit="ep",
+            desc=f"{cfg.algo.value}/{cfg.env.flight.value}",
+            dynamic_ncols=True,
+        )
+
+    def _log(self, writer: Any, bar: Any, rows: list[dict[str, float]]) -> None:
+        mean = {k: float(np.mean([r[k] for r in rows])) for k in METRIC_COLUMNS if k not in ("world",)}
+        step = int(rows[-1]["env_steps"])
+        for key in SUMMARY_KEYS:
+            writer.add_scalar(f"charts/{key}", mean[key], step)
+        for key in LOSS_KEYS:
+            writer.add_scalar(f"losses/ue_{key}", mean[f"ue_{key}"], step)
+            writer.add_scalar(f"losses/uav_{key}", mean[f"uav_{key}"], step)
+        for key in ("sps", "env_share", "inference_share", "update_share"):
+            writer.add_scalar(f"perf/{key}", mean[key], step)
+        if bar is not None:
+            bar.update(len(rows))
+            bar.set_postfix(
+                ue_r=f"{mean['ue_reward']:.3f}",
+                uav_r=f"{mean['uav_reward']:.3f}",
+                E_w=f"{mean['weighted_energy_j']:.0f}J",
+                met=f"{mean['deadline_met_wc']:.2f}",
+                sps=f"{mean['sps']:.0f}",
+            )
+
+
+def summarise(summary: EpisodeSummary) -> dict[str, Any]:
+    """An episode summary as JSON: the mean and std over worlds of every figure, and the episode count."""
+    out: dict[str, Any] = {"episodes": len(summary.weighted_energy_j)}
+    for key in SUMMARY_KEYS:
+        values = np.asarray(getattr(summary, key), dtype=float)
+        out[key] = float(values.mean())
+        out[f"{key}_std"] = float(values.std())
+    return out
+
+
+def load_policy(path: Path) -> tuple[TrainConfig, MappoGroup, MappoGroup]:
+    """The config and both groups of a checkpoint, for evaluation or export."""
+    payload = load_checkpoint(path)
+    config = checkpoint_config(payload, path)
+    core = MecCore(config.env, num_worlds=1)
+    ue, uav = build_groups(config, core)
+    core.fleet.close()
+    try:
+        ue.load_state_dict(payload["ue"])
+        uav.load_state_dict(payload["uav"])
+    except (KeyError, RuntimeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: its networks do not fit its own config: {exc}") from None
+    return config, ue, uav
+
+
+def dump_json(payload: Any) -> str:
+    return json.dumps(to_jsonable(payload), indent=2)

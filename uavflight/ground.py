@@ -1,0 +1,106 @@
+"""The ground side of the fleet's links: setpoints out, telemetry in, position fixes into the filter.
+
+One MAVLink 2 endpoint per UAV link, all as system 255 (the ground station) with distinct signing link
+ids. Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with position, velocity and
+acceleration used (``TYPE_MASK_POS_VEL_ACC``). Received LOCAL_POSITION_NED frames are the position fixes
+the Kalman filter (``uavflight.estimation``) fuses; the rest of the telemetry is counted, and the latest
+BATTERY_STATUS and HEARTBEAT per UAV are kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavflight import mavlink as mav
+from uavflight.estimation import PositionEstimator
+from uavflight.mavlink_links import Link
+from uavflight.tlog import TlogWriter
+
+
+@dataclass
+class GroundCounts:
+    """Per-UAV counts of what the ground side received (N,) int."""
+
+    fixes: NDArray[np.int64]
+    other_telemetry: NDArray[np.int64]
+    foreign: NDArray[np.int64]  # frames from a system other than the link's UAV
+
+
+class GroundStation:
+    """N ground endpoints, the setpoint encoder and the telemetry decoder feeding one PositionEstimator."""
+
+    def __init__(
+        self,
+        links: list[Link],
+        sysids: list[int],
+        estimator: PositionEstimator,
+        *,
+        boot_time_us: int,
+        signing: mav.SigningConfig | None = None,
+        recorder: TlogWriter | None = None,
+    ) -> None:
+        n = len(links)
+        self.num_vehicles = n
+        self.sysids = list(sysids)
+        self.endpoints = [
+            mav.MavEndpoint(
+                link,
+                mav.GROUND_SYSID,
+                mav.GROUND_COMPID,
+                signing=None if signing is None else dataclasses.replace(signing, link_id=i % 256),
+                recorder=recorder,
+            )
+            for i, link in enumerate(links)
+        ]
+        self.estimator = estimator
+        self.boot_time_us = boot_time_us
+        self.counts = GroundCounts(*(np.zeros(n, dtype=np.int64) for _ in range(3)))
+        self._setpoints = [
+            mav.setpoint_local_ned(sysid, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for sysid in sysids
+        ]
+        self._local_type = type(mav.local_position_ned(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        self._fix = np.zeros((n, 3))
+        self._fix_mask = np.zeros(n, dtype=bool)
+        self.last_fix_time_ms = np.full(n, -1, dtype=np.int64)
+
+    def send_setpoints(self, time_us: int, pos_ned_m: NDArray, vel_ned_mps: NDArray, acc_ned_mps2: NDArray) -> None:
+        """One setpoint to each UAV: rows of (N, 3) NED arrays, at time_us (Unix microseconds)."""
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        pos, vel, acc = pos_ned_m.tolist(), vel_ned_mps.tolist(), acc_ned_mps2.tolist()
+        for i, endpoint in enumerate(self.endpoints):
+            msg = mav.setpoint_local_ned(self.sysids[i], boot_ms, pos[i], vel[i], acc[i], into=self._setpoints[i])
+            endpoint.send(msg, time_us)
+
+    def receive(self, time_us: int) -> NDArray[np.bool_]:
+        """Parse every link; fuse the newest LOCAL_POSITION_NED fix of each UAV at its own time.
+
+        Returns the mask of UAVs that delivered a fix.
+        """
+        mask = self._fix_mask
+        mask[:] = False
+        local_type = self._local_type
+        fix_time_ms = self.last_fix_time_ms
+        for i, endpoint in enumerate(self.endpoints):
+            sysid = self.sysids[i]
+            for msg in endpoint.poll(time_us):
+                if msg.get_srcSystem() != sysid:
+                    self.counts.foreign[i] += 1
+                elif type(msg) is local_type:
+                    self._fix[i] = (msg.x, msg.y, msg.z)
+                    fix_time_ms[i] = msg.time_boot_ms
+                    mask[i] = True
+                    self.counts.fixes[i] += 1
+                else:
+                    self.counts.other_telemetry[i] += 1
+        if mask.any():
+            # Fixes of one poll were all sent at one telemetry tick; the filter takes them at that time.
+            fix_time_s = float(fix_time_ms[mask].max()) / 1000.0
+            self.estimator.update(fix_time_s, mask.copy(), self._fix)
+        return mask.copy()
+
+    def link_stats(self) -> list[mav.LinkStats]:
+        return [endpoint.stats for endpoint in self.endpoints]

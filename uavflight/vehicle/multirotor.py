@@ -1,0 +1,258 @@
+"""Simulated multirotors on MAVLink links: they read their setpoints from the link, fly, report telemetry.
+
+Each of the N vehicles (B worlds x M UAVs) owns one MAVLink 2 endpoint (its sysid, the autopilot's
+component id) on its own link. On every poll it parses what arrived, keeps the SET_POSITION_TARGET_LOCAL_NED
+frames addressed to it in MAV_FRAME_LOCAL_NED with the position + velocity + acceleration type mask,
+and counts and ignores everything else (foreign sysids, other frames or masks; malformed bytes are
+counted by the endpoint). The physics and the autopilot are ``MultirotorBatch``; the telemetry it
+sends, at the rates of ``TelemetryRates``:
+
+    HEARTBEAT                   quadrotor, ArduCopter GUIDED, armed
+    LOCAL_POSITION_NED          the navigation solution: true position + GNSS-like fix noise, true velocity
+    GLOBAL_POSITION_INT         the same solution, geodetic from the home point
+    ATTITUDE                    roll, pitch, yaw and body rates
+    BATTERY_STATUS              energy drawn by the propulsion model, pack voltage and current
+    POSITION_TARGET_LOCAL_NED   the setpoint the autopilot is tracking now (its advanced copy)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavflight import mavlink as mav
+from uavflight.checks import require_nonnegative
+from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
+from uavflight.estimation import PositionFixNoise, draw_position_fix_noise
+from uavflight.frames import GeoHome, ned_to_geodetic
+from uavflight.mavlink_links import Link
+from uavflight.vehicle.battery import BatteryParams, BatteryState
+from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
+from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.wind import WindParams
+
+
+@dataclass(frozen=True)
+class TelemetryRates:
+    """Rates (Hz) of the vehicles' telemetry; 0 turns a stream off.
+
+    What a 57600-baud telemetry radio carries for a handful of vehicles. HEARTBEAT at 1 Hz is MAVLink's
+    convention; 4 Hz for LOCAL_POSITION_NED is MAVProxy's default stream rate (``set streamrate 4``),
+    and it is what the ground filter fuses; the others are at the 1-2 Hz a ground station displays.
+    """
+
+    heartbeat_hz: float = 1.0
+    local_position_hz: float = 4.0
+    global_position_hz: float = 2.0
+    attitude_hz: float = 2.0
+    battery_hz: float = 1.0
+    position_target_hz: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_nonnegative(
+            self,
+            (
+                "heartbeat_hz",
+                "local_position_hz",
+                "global_position_hz",
+                "attitude_hz",
+                "battery_hz",
+                "position_target_hz",
+            ),
+        )
+        if self.local_position_hz <= 0:
+            raise ValueError("TelemetryRates.local_position_hz = 0: the ground filter needs LOCAL_POSITION_NED fixes")
+
+    def streams(self) -> dict[str, float]:
+        return {
+            "heartbeat": self.heartbeat_hz,
+            "local_position": self.local_position_hz,
+            "global_position": self.global_position_hz,
+            "attitude": self.attitude_hz,
+            "battery": self.battery_hz,
+            "position_target": self.position_target_hz,
+        }
+
+
+@dataclass
+class VehicleLinkCounts:
+    """Per-vehicle counts of what the vehicle side did with incoming frames (N,) int."""
+
+    setpoints_accepted: NDArray[np.int64]
+    foreign: NDArray[np.int64]  # addressed to another sysid
+    unsupported: NDArray[np.int64]  # other messages, frames or type masks
+
+
+class SimulatedMultirotors:
+    """N MultirotorBatch vehicles behind N MAVLink endpoints (see the module docstring)."""
+
+    def __init__(
+        self,
+        links: list[Link],
+        sysids: list[int],
+        *,
+        params: MultirotorParams,
+        wind: WindParams,
+        fix_noise: PositionFixNoise,
+        battery: BatteryParams,
+        power: RotorcraftPowerParams,
+        home: GeoHome,
+        boot_time_us: int,
+        seed: np.random.SeedSequence,
+        signing: mav.SigningConfig | None = None,
+    ) -> None:
+        n = len(links)
+        if len(sysids) != n:
+            raise ValueError(f"{n} links but {len(sysids)} sysids")
+        dyn_seed, noise_seed = seed.spawn(2)
+        self.num_vehicles = n
+        self.sysids = list(sysids)
+        self.endpoints = [
+            mav.MavEndpoint(link, sysid, mav.VEHICLE_COMPID, signing=signing)
+            for link, sysid in zip(links, sysids, strict=True)
+        ]
+        self.dynamics = MultirotorBatch(n, params, wind, seed=dyn_seed)
+        self.fix_noise = fix_noise
+        self.battery_params = battery
+        self.power = power
+        self.home = home
+        self.boot_time_us = boot_time_us
+        self._noise_rng = np.random.default_rng(noise_seed)
+        self.battery = BatteryState.fresh(n)
+        self.counts = VehicleLinkCounts(*(np.zeros(n, dtype=np.int64) for _ in range(3)))
+        self._heartbeat = mav.heartbeat_vehicle()
+        self._msg_cache: dict[str, list] = {}
+        self._setpoint_type = type(mav.setpoint_local_ned(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        self._sp_pos = np.zeros((n, 3))
+        self._sp_vel = np.zeros((n, 3))
+        self._sp_acc = np.zeros((n, 3))
+        self._sp_mask = np.zeros(n, dtype=bool)
+        self.last_fix_ned_m = np.zeros((n, 3))
+
+    def reset(self, pos_ned_m: NDArray, vel_ned_mps: NDArray | None = None) -> None:
+        self.dynamics.reset(pos_ned_m, vel_ned_mps)
+        self.battery = BatteryState.fresh(self.num_vehicles)
+
+    # -- uplink --------------------------------------------------------------------------------------
+    def receive(self, time_us: int) -> NDArray[np.bool_]:
+        """Parse every vehicle's link; hand the latest valid setpoint of each to its autopilot.
+
+        Returns the mask of vehicles that took a new setpoint.
+        """
+        mask = self._sp_mask
+        mask[:] = False
+        setpoint_type = self._setpoint_type
+        for i, endpoint in enumerate(self.endpoints):
+            sysid = self.sysids[i]
+            for msg in endpoint.poll(time_us):
+                if type(msg) is not setpoint_type:
+                    self.counts.unsupported[i] += 1
+                    continue
+                if msg.target_system != sysid:
+                    self.counts.foreign[i] += 1
+                    continue
+                if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED or msg.type_mask != mav.TYPE_MASK_POS_VEL_ACC:
+                    self.counts.unsupported[i] += 1
+                    continue
+                self._sp_pos[i] = (msg.x, msg.y, msg.z)
+                self._sp_vel[i] = (msg.vx, msg.vy, msg.vz)
+                self._sp_acc[i] = (msg.afx, msg.afy, msg.afz)
+                mask[i] = True
+                self.counts.setpoints_accepted[i] += 1
+        if mask.any():
+            self.dynamics.set_setpoints(mask, self._sp_pos, self._sp_vel, self._sp_acc)
+        return mask.copy()
+
+    # -- physics ---------------------------------------------------------------------------------------
+    def advance(self, num_steps: int, record: FlightRecord) -> None:
+        """Fly num_steps physics steps, recording each, and draw their propulsion energy from the packs."""
+        first = record.num_samples - 1
+        self.dynamics.advance(num_steps, record)
+        if num_steps == 0:
+            return
+        times = record.times_s[first:]
+        speeds = record.horizontal_airspeed_mps()[:, first:]
+        power = propulsion_power_w(speeds, self.power)
+        energy = np.trapezoid(power, times, axis=1)
+        self.battery.draw(energy, self.battery_params)
+        self._power_w = power[:, -1]
+
+    # -- downlink --------------------------------------------------------------------------------------
+    def send_telemetry(self, time_us: int, due: set[str]) -> None:
+        """Encode and send the due streams of every vehicle at time_us (Unix microseconds)."""
+        if not due:
+            return
+        n = self.num_vehicles
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        dyn = self.dynamics
+        endpoints = self.endpoints
+        if "heartbeat" in due:
+            for endpoint in endpoints:
+                endpoint.send(self._heartbeat, time_us)
+        if "local_position" in due or "global_position" in due:
+            fix = dyn.pos_ned_m + draw_position_fix_noise(self._noise_rng, n, self.fix_noise)
+            self.last_fix_ned_m = fix
+            vel = dyn.vel_ned_mps
+            fix_rows, vel_rows = fix.tolist(), vel.tolist()
+            if "local_position" in due:
+                cache = self._cache("local_position", lambda: mav.local_position_ned(0, (0, 0, 0), (0, 0, 0)))
+                for i, endpoint in enumerate(endpoints):
+                    msg = mav.local_position_ned(boot_ms, fix_rows[i], vel_rows[i], into=cache[i])
+                    endpoint.send(msg, time_us)
+            if "global_position" in due:
+                lat, lon, alt = ned_to_geodetic(fix, self.home)
+                rel = (-fix[:, 2]).tolist()
+                lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
+                cache = self._cache(
+                    "global_position",
+                    lambda: mav.global_position_int_geodetic(0, 0.0, 0.0, 0.0, 0.0, (0, 0, 0), 0.0),
+                )
+                for i, endpoint in enumerate(endpoints):
+                    msg = mav.global_position_int_geodetic(
+                        boot_ms, lat_l[i], lon_l[i], alt_l[i], rel[i], vel_rows[i], 0.0, into=cache[i]
+                    )
+                    endpoint.send(msg, time_us)
+        if "attitude" in due:
+            att = dyn.attitude_rad.tolist()
+            rates = dyn.body_rates_radps.tolist()
+            cache = self._cache("attitude", lambda: mav.attitude(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            for i, endpoint in enumerate(endpoints):
+                msg = mav.attitude(boot_ms, *att[i], *rates[i], into=cache[i])
+                endpoint.send(msg, time_us)
+        if "battery" in due:
+            used = self.battery.energy_used_j.tolist()
+            volts = self.battery.voltage_v(self.battery_params)
+            power = getattr(self, "_power_w", propulsion_power_w(np.zeros(n), self.power))
+            current = (power / volts).tolist()
+            remaining = self.battery.remaining_frac(self.battery_params).tolist()
+            charge_c = (self.battery.charge_used_mah * 3.6).tolist()
+            volts_l = volts.tolist()
+            for i, endpoint in enumerate(endpoints):
+                msg = mav.battery_status(used[i], volts_l[i], current[i], remaining[i], charge_consumed_c=charge_c[i])
+                endpoint.send(msg, time_us)
+        if "position_target" in due:
+            pos, vel, acc = dyn.reference_ned()
+            pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), acc.tolist()
+            cache = self._cache(
+                "position_target", lambda: mav.position_target_local_ned(0, (0, 0, 0), (0, 0, 0), (0, 0, 0))
+            )
+            for i, endpoint in enumerate(endpoints):
+                msg = mav.position_target_local_ned(boot_ms, pos_l[i], vel_l[i], acc_l[i], into=cache[i])
+                endpoint.send(msg, time_us)
+
+    def send_named_values(self, time_us: int, values: dict[str, NDArray]) -> None:
+        """NAMED_VALUE_FLOAT per vehicle for each name (at most 10 characters) -> (N,) values."""
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        for name, array in values.items():
+            rows = np.asarray(array, dtype=np.float64).tolist()
+            for i, endpoint in enumerate(self.endpoints):
+                endpoint.send(mav.named_value_float(boot_ms, name, rows[i]), time_us)
+
+    def _cache(self, name: str, make) -> list:
+        cache = self._msg_cache.get(name)
+        if cache is None:
+            cache = [make() for _ in range(self.num_vehicles)]
+            self._msg_cache[name] = cache
+        return cache

@@ -1,0 +1,171 @@
+"""Parameters of the simulated multirotor: airframe, position controller, guided mode, physics rate.
+
+Kept apart from the dynamics and the controller (as RotorPy keeps its vehicle parameters apart), one
+default each, every value the paper does not give citing where it comes from. SI units throughout;
+angles in radians, rates in hertz, time constants in seconds.
+
+The airframe is the paper's rotorcraft: MODEL.md's propulsion power is Zeng, Xu and Zhang 2019's, whose
+aircraft weighs W = 20 N, so m = W / g0. Its fuselage drag uses the same model's equivalent flat-plate
+area S_FP = d0 * s * A0 (Zeng 2019, eq. (11) and Table I), so that the drag force it flies against is the
+one whose parasite power ``uavflight.energy`` charges for: D = 1/2 rho S_FP V^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from uavflight.checks import require_in_range, require_nonnegative, require_positive
+from uavflight.energy import RotorcraftPowerParams
+from uavflight.limits import KinematicLimits
+
+#: Standard gravity g0 (CGPM 1901, ISO 80000-3), m/s^2.
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+_ZENG = RotorcraftPowerParams()
+_LIMITS = KinematicLimits()
+
+
+@dataclass(frozen=True)
+class AirframeParams:
+    """The flying body: mass, thrust range, actuator lags, drag."""
+
+    # Zeng, Xu, Zhang 2019 (the paper's power model): aircraft weight W = 20 N.
+    mass_kg: float = 20.0 / STANDARD_GRAVITY_MPS2
+    # PX4 MPC_THR_HOVER default 0.5: hover at half of the collective thrust, i.e. thrust-to-weight 2 with
+    # the linear thrust curve that PX4's hover-thrust estimator assumes.
+    thrust_to_weight: float = 2.0
+    # PX4 MPC_THR_MIN default 0.12: the least collective thrust the position controller commands, as a
+    # fraction of the maximum (props keep spinning, attitude stays controllable).
+    min_thrust_fraction: float = 0.12
+    # ArduPilot ATC_INPUT_TC, Copter default 0.15 s: the time constant with which the attitude follows
+    # its target.
+    attitude_time_constant_s: float = 0.15
+    # PX4's x500 in Gazebo (gz MulticopterMotorModel): rotor time constants 0.0125 s up, 0.025 s down;
+    # one first-order lag for the collective thrust, the slower of the two.
+    motor_time_constant_s: float = 0.025
+    # Zeng 2019: fuselage equivalent flat-plate area S_FP = d0 * s * A0 (0.6 * 0.05 * 0.503 m^2).
+    fuselage_drag_area_m2: float = _ZENG.fuselage_drag_ratio * _ZENG.rotor_solidity * _ZENG.rotor_disc_area_m2
+    air_density_kgpm3: float = _ZENG.air_density_kgpm3  # rho_air, Zeng 2019
+
+    def __post_init__(self) -> None:
+        require_positive(
+            self, ("mass_kg", "attitude_time_constant_s", "motor_time_constant_s", "air_density_kgpm3")
+        )
+        require_in_range(self, "thrust_to_weight", 1.0, math.inf, low_open=True, high_open=True)
+        require_nonnegative(self, ("fuselage_drag_area_m2",))
+        # The least thrust must lie below the weight, or the vehicle could not descend or hold altitude.
+        require_in_range(self, "min_thrust_fraction", 0.0, 1.0 / self.thrust_to_weight, high_open=True)
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * STANDARD_GRAVITY_MPS2
+
+    @property
+    def max_thrust_n(self) -> float:
+        return self.thrust_to_weight * self.weight_n
+
+    @property
+    def drag_coefficient_per_m(self) -> float:
+        """k in a_drag = -k |v_air| v_air: 1/2 rho S_FP / m (1/m)."""
+        return 0.5 * self.air_density_kgpm3 * self.fuselage_drag_area_m2 / self.mass_kg
+
+
+@dataclass(frozen=True)
+class PositionControllerParams:
+    """The cascade position P -> velocity PID -> acceleration -> tilt and thrust, ArduPilot's AC_PosControl.
+
+    Gains are ArduPilot Copter's PSC_* defaults (libraries/AC_AttitudeControl/AC_PosControl.cpp, "default
+    gains for Copter"); they are SI here as there (1/s for position P, 1/s for velocity P, 1/s^2 for
+    velocity I, dimensionless velocity D). The defaults track the jerk-limited reference of
+    ``KinematicLimits`` (20 m/s, 5 m/s^2, 5 m/s^3) to the errors that tests/test_vehicle_dynamics.py
+    asserts, so they were kept untuned.
+    """
+
+    pos_p_xy: float = 1.0  # PSC_POSXY_P
+    pos_p_z: float = 1.0  # PSC_POSZ_P
+    vel_p_xy: float = 2.0  # PSC_VELXY_P
+    vel_i_xy: float = 1.0  # PSC_VELXY_I
+    vel_d_xy: float = 0.5  # PSC_VELXY_D
+    vel_p_z: float = 5.0  # PSC_VELZ_P
+    # Copter has no vertical velocity I: its vertical integrator is PSC_ACCZ_I on the throttle, which
+    # corrects a throttle-to-thrust model error that this vehicle does not have (its thrust is exact).
+    vel_i_z: float = 0.0
+    vel_d_z: float = 0.0  # PSC_VELZ_D, Copter default 0
+    vel_imax_xy_mps2: float = 10.0  # PSC_VELXY_IMAX 1000 cm/s^2
+    vel_imax_z_mps2: float = 10.0  # PSC_VELZ_IMAX 1000 cm/s^2
+    # AC_PosControl.h POSCONTROL_SPEED, _SPEED_UP, _SPEED_DOWN (500, 250, 150 cm/s): how fast the
+    # position P may pull the vehicle back onto its reference, on top of the reference's own velocity.
+    pos_correction_max_xy_mps: float = 5.0
+    pos_correction_max_up_mps: float = 2.5
+    pos_correction_max_down_mps: float = 1.5
+    # PX4 MPC_TILTMAX_AIR default 45 deg. ArduCopter's ANGLE_MAX default (30 deg) gives at most
+    # g tan 30 = 5.66 m/s^2, less than a_max = 5 m/s^2 plus the fuselage drag at 17.5 m/s (1.4 m/s^2)
+    # that the reference asks for, so the reference could not be flown.
+    tilt_max_rad: float = math.radians(45.0)
+    # Feed the vehicle's own fuselage drag forward (k |v| v with its ground velocity: the autopilot knows
+    # its velocity, not the wind); the integrator takes what is left.
+    drag_feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        require_positive(
+            self,
+            (
+                "pos_p_xy",
+                "pos_p_z",
+                "vel_p_xy",
+                "vel_p_z",
+                "pos_correction_max_xy_mps",
+                "pos_correction_max_up_mps",
+                "pos_correction_max_down_mps",
+            ),
+        )
+        require_nonnegative(
+            self, ("vel_i_xy", "vel_i_z", "vel_d_xy", "vel_d_z", "vel_imax_xy_mps2", "vel_imax_z_mps2")
+        )
+        require_in_range(self, "tilt_max_rad", 0.0, math.pi / 2.0, low_open=True, high_open=True)
+        if not isinstance(self.drag_feedforward, bool):
+            raise ValueError(
+                f"PositionControllerParams.drag_feedforward = {self.drag_feedforward!r}: must be a bool"
+            )
+
+
+@dataclass(frozen=True)
+class GuidedModeParams:
+    """What the vehicle does with its setpoints over time (ArduPilot's GUIDED mode)."""
+
+    # ArduCopter GUID_TIMEOUT default 3 s: with no new setpoint for longer, the vehicle stops.
+    setpoint_timeout_s: float = 3.0
+    # The braking deceleration after a timeout: the fleet's a_max (Table I), the largest the reference
+    # itself uses, so the vehicle stops as fast as it was allowed to fly.
+    brake_accel_mps2: float = _LIMITS.accel_max_mps2
+
+    def __post_init__(self) -> None:
+        require_positive(self, ("setpoint_timeout_s", "brake_accel_mps2"))
+
+
+@dataclass(frozen=True)
+class MultirotorParams:
+    """Everything a ``MultirotorBatch`` needs besides the wind."""
+
+    airframe: AirframeParams = field(default_factory=AirframeParams)
+    controller: PositionControllerParams = field(default_factory=PositionControllerParams)
+    guided: GuidedModeParams = field(default_factory=GuidedModeParams)
+    # The brief (DESIGN.md step 4): 100 Hz physics under 10 Hz setpoints, ten steps per setpoint.
+    physics_rate_hz: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name, kind in (
+            ("airframe", AirframeParams),
+            ("controller", PositionControllerParams),
+            ("guided", GuidedModeParams),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(
+                    f"MultirotorParams.{name} = {getattr(self, name)!r}: must be a {kind.__name__}"
+                )
+        require_positive(self, ("physics_rate_hz",))
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_rate_hz
