@@ -179,8 +179,13 @@ class MecCore:
         clipped, uav_clipped = check_and_clip(actions, (b, m, self.layout.uav_action_dim), "uav")
         accel_xy, share, split = spaces.uav_actions_to_commands(p, clipped)
         decisions = SlotDecisions(self.association, self.rho, share, split)
-        outcome = evaluate_slot(p, self.ue_xy_m, self.channel, self.tasks, decisions)
-        flight = self.fleet.step(accel_xy)
+        # The fleet flies (in worker processes, when it has them) while the slot's MEC outcome, which
+        # depends only on the positions at the slot's start, is computed here.
+        self.fleet.begin_step(accel_xy)
+        try:
+            outcome = evaluate_slot(p, self.ue_xy_m, self.channel, self.tasks, decisions)
+        finally:
+            flight = self.fleet.finish_step()
         end_xy = flight.pos_xyz_m[..., :2]
         terms = compute_rewards(p, outcome, decisions, self.ue_xy_m, end_xy, flight.energy_fly_j)
         info = build_slot_info(

@@ -208,9 +208,7 @@ def test_tilt_limit_bounds_the_horizontal_acceleration(heading, demand_mps2, til
     v = np.array(velocity)
     drag_acc = airframe.drag_coefficient_per_m * np.linalg.norm(v, axis=1, keepdims=True) * v
     # The acceleration is thrust, gravity and drag, nothing else.
-    np.testing.assert_allclose(
-        np.array(acceleration), thrust_acc + np.array([0.0, 0.0, G0]) - drag_acc, atol=1e-9
-    )
+    np.testing.assert_allclose(np.array(acceleration), thrust_acc + np.array([0.0, 0.0, G0]) - drag_acc, atol=1e-9)
     horizontal = np.hypot(thrust_acc[:, 0], thrust_acc[:, 1])
     assert max(tilt) <= tilt_max * (1.0 + 1e-12)
     assert (horizontal / (-thrust_acc[:, 2] * math.tan(tilt_max))).max() <= 1.0 + 1e-9
@@ -743,9 +741,7 @@ def test_controller_limits_the_correction_and_the_integrator() -> None:
     correction = controller._out[0:3]
     np.testing.assert_allclose(np.hypot(correction[0], correction[1]), [5.0, 5.0, 0.0, 0.0])
     np.testing.assert_allclose(correction[0:2, 0] / 5.0, [-0.6, -0.8])
-    np.testing.assert_allclose(
-        correction[2], [0.0, 0.0, -p.pos_correction_max_up_mps, p.pos_correction_max_down_mps]
-    )
+    np.testing.assert_allclose(correction[2], [0.0, 0.0, -p.pos_correction_max_up_mps, p.pos_correction_max_down_mps])
     new_integrator = state[r.INTEGRATOR : r.INTEGRATOR + 3]
     # Integrator step: I + Ki dt (c + e_v) with e_v = 0, then the norm cut to 10 m/s^2.
     step = p.vel_i_xy * 0.01 * correction[0:2, 0:2]

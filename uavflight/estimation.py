@@ -19,10 +19,12 @@ reference, and at N = 40 it costs milliseconds per update: too slow for several 
 BATCHED (the default) runs every vehicle at once in numpy. It uses the model's structure: F, Q and the
 initial covariance are block-diagonal by axis, H picks the positions and R is diagonal, so each (6, 6)
 covariance stays block-diagonal, three (2, 2) position-velocity blocks, and the filter is exactly three
-independent two-state filters per vehicle. The batched backend keeps those blocks (their three distinct
-entries, each (N, 3)) and runs filterpy's predict (F P F^T + Q, with filterpy's F and Q blocks) and update
-(gain from S = H P H^T + R, Joseph-form covariance) as closed-form element-wise array operations;
-``covariance`` assembles the (N, 6, 6) matrices. Tests hold it to the FILTERPY backend to 1e-9.
+independent two-state filters per vehicle. The batched backend keeps those blocks (the three distinct
+entries of each, per axis and vehicle) and runs filterpy's predict (F P F^T + Q, with filterpy's F and Q
+cut into blocks) as two batched matrix products, and filterpy's update (gain from S = H P H^T + R;
+the Joseph-form covariance, which for this H and R reduces exactly to (I - K H) P) as element-wise array
+operations; ``covariance`` assembles the (N, 6, 6) matrices. Tests hold it to the FILTERPY backend to
+1e-9, and its steady state to scipy's Riccati solution.
 """
 
 from __future__ import annotations
@@ -245,9 +247,7 @@ class PositionEstimator:
             return
         self._predict_blocks(*transition_and_noise_blocks(dt, *sigmas))
 
-    def _predict_blocks(
-        self, f: NDArray[np.float64], congruence: NDArray[np.float64], q: NDArray[np.float64]
-    ) -> None:
+    def _predict_blocks(self, f: NDArray[np.float64], congruence: NDArray[np.float64], q: NDArray[np.float64]) -> None:
         """x = F x and P = F P F^T + Q on every axis block, as two batched matrix products."""
         self._x = f @ self._x
         self._p = congruence @ self._p + q

@@ -30,20 +30,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight import mavlink as mav
+from uavflight.chain import ChainSlot, FlightChain
 from uavflight.checks import require_enum, require_int_at_least, require_positive
-from uavflight.energy import RotorcraftPowerParams, propulsion_energy_j, propulsion_power_w
-from uavflight.estimation import EstimatorParams, PositionEstimator
-from uavflight.frames import GeoHome, ned_to_xyz, xyz_to_ned
-from uavflight.ground import GroundStation
+from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
+from uavflight.estimation import EstimatorParams
+from uavflight.frames import GeoHome
 from uavflight.limits import KinematicLimits
-from uavflight.mavlink_links import MemoryPipe
-from uavflight.profile import JerkLimitedPlanner, SlotReference
+from uavflight.profile import SlotReference
 from uavflight.tlog import TlogWriter
 from uavflight.vehicle.battery import BatteryParams
-from uavflight.vehicle.dynamics import FlightRecord
-from uavflight.vehicle.multirotor import SimulatedMultirotors, TelemetryRates
+from uavflight.vehicle.multirotor import TelemetryRates
 from uavflight.vehicle.params import MultirotorParams
 from uavflight.vehicle.wind import WindParams
+from uavflight.workers import ChainWorker
 
 #: 2025-01-01T00:00:00Z in Unix microseconds: the simulated clock's origin (MAVLink signing needs a
 #: time after 2015, and a tlog should not start in the future).
@@ -72,11 +71,16 @@ class FleetConfig:
     #: A MAVLink signing key file (a passphrase, as MAVProxy's ``signing setup``); None: unsigned.
     signing_key_file: Path | None = None
     start_time_us: int = DEFAULT_START_TIME_US
+    # Processes flying the RUCKIG chain, each a slice of the worlds (1: in this process). The chain is
+    # per-frame pymavlink work under the GIL, so a second process is how a second core helps. Results
+    # are reproducible for a given value; a different value splits the random streams differently.
+    workers: int = 1
 
     def __post_init__(self) -> None:
         require_enum(self, "mode", FlightMode)
         require_positive(self, ("setpoint_rate_hz",))
         require_int_at_least(self, "start_time_us", mav.SIGNING_EPOCH_UNIX_US)
+        require_int_at_least(self, "workers", 1)
         for name, kind in (
             ("telemetry", TelemetryRates),
             ("vehicle", MultirotorParams),
@@ -119,7 +123,11 @@ class SlotFlight:
 
 
 class Fleet:
-    """B x M UAVs (see the module docstring)."""
+    """B x M UAVs (see the module docstring).
+
+    ``step(commands)`` flies a slot; ``begin_step(commands)`` then ``finish_step()`` do the same in two
+    halves, so that a caller can work while worker processes fly.
+    """
 
     def __init__(
         self,
@@ -142,57 +150,44 @@ class Fleet:
         self.power = power if power is not None else RotorcraftPowerParams()
         self.config = config if config is not None else FleetConfig()
         self.slot_s = slot_s
-        self.recorder = recorder
         self.n = num_worlds * num_uavs
         self.mode = self.config.mode
-        self._pos_xy = np.zeros((self.n, 2))
-        self._vel_xy = np.zeros((self.n, 2))
+        self._pos = np.zeros((self.n, 3))
+        self._vel = np.zeros((self.n, 3))
+        self._pos_known = np.zeros((self.n, 3))
+        self._vel_known = np.zeros((self.n, 3))
         self._slot_index = 0
+        self._pending: NDArray | SlotFlight | None = None
+        self._chain: FlightChain | None = None
+        self._workers: list[ChainWorker] = []
         if self.mode is FlightMode.RUCKIG:
-            self._build_chain()
+            self._build_chain(recorder)
+        elif recorder is not None:
+            raise ValueError("a tlog recorder needs the MAVLink chain: FlightMode.RUCKIG")
 
-    # -- construction ----------------------------------------------------------------------------------
-    def _build_chain(self) -> None:
-        cfg = self.config
-        rate = cfg.vehicle.physics_rate_hz
-        self._dt_us = _whole(1e6 / rate, "1e6 / physics_rate_hz (physics step in microseconds)")
-        self._slot_steps = _whole(self.slot_s * rate, "slot_s * physics_rate_hz (physics steps per slot)")
-        self._sp_steps = _whole(rate / cfg.setpoint_rate_hz, "physics_rate_hz / setpoint_rate_hz")
-        self.planner = JerkLimitedPlanner(self.n, self.limits, self.slot_s, cfg.setpoint_rate_hz)
-        self._pipes = [MemoryPipe() for _ in range(self.n)]
-        sysids = [m + 1 for _ in range(self.num_worlds) for m in range(self.num_uavs)]
-        self.sysids = sysids
-        self._record = FlightRecord(self.n, self._slot_steps + 1)
-        self._periods_us = {name: round(1e6 / hz) for name, hz in cfg.telemetry.streams().items() if hz > 0}
-        self.vehicles: SimulatedMultirotors | None = None
-        self.ground: GroundStation | None = None
-
-    def _start_chain(self, seed: np.random.SeedSequence) -> None:
-        cfg = self.config
-        signing = cfg.signing()
-        estimator = PositionEstimator(self.n, cfg.estimator)
-        vehicle_seed, _ = seed.spawn(2)
-        self.vehicles = SimulatedMultirotors(
-            [p.vehicle for p in self._pipes],
-            self.sysids,
-            params=cfg.vehicle,
-            wind=cfg.wind,
-            fix_noise=cfg.estimator.noise,
-            battery=cfg.battery,
-            power=self.power,
-            home=cfg.home,
-            boot_time_us=cfg.start_time_us,
-            seed=vehicle_seed,
-            signing=signing,
-        )
-        self.ground = GroundStation(
-            [p.ground for p in self._pipes],
-            self.sysids,
-            estimator,
-            boot_time_us=cfg.start_time_us,
-            signing=signing,
-            recorder=self.recorder,
-        )
+    def _build_chain(self, recorder: TlogWriter | None) -> None:
+        workers = min(self.config.workers, self.num_worlds)
+        if recorder is not None and workers > 1:
+            raise ValueError("a tlog recorder records one process's links: use FleetConfig.workers = 1")
+        world_chunks = np.array_split(np.arange(self.num_worlds), workers)
+        self._rows = [
+            np.arange(chunk[0] * self.num_uavs, (chunk[-1] + 1) * self.num_uavs) for chunk in world_chunks
+        ]
+        self.sysids = [m + 1 for _ in range(self.num_worlds) for m in range(self.num_uavs)]
+        args = [
+            {
+                "sysids": [self.sysids[i] for i in rows],
+                "limits": self.limits,
+                "slot_s": self.slot_s,
+                "power": self.power,
+                "config": self.config,
+            }
+            for rows in self._rows
+        ]
+        if workers == 1:
+            self._chain = FlightChain(**args[0], recorder=recorder)
+        else:
+            self._workers = [ChainWorker(a) for a in args]
 
     # -- state -----------------------------------------------------------------------------------------
     def _bm(self, rows: NDArray) -> NDArray:
@@ -200,32 +195,24 @@ class Fleet:
 
     def true_xy_m(self) -> NDArray[np.float64]:
         """(B, M, 2) true horizontal positions now."""
-        if self.mode is FlightMode.IDEAL:
-            return self._bm(self._pos_xy.copy())
-        return self._bm(ned_to_xyz(self.vehicles.dynamics.pos_ned_m)[:, :2])
+        return self._bm(self._pos[:, :2].copy())
 
     def true_vel_xy_mps(self) -> NDArray[np.float64]:
-        if self.mode is FlightMode.IDEAL:
-            return self._bm(self._vel_xy.copy())
-        return self._bm(ned_to_xyz(self.vehicles.dynamics.vel_ned_mps)[:, :2])
+        return self._bm(self._vel[:, :2].copy())
 
     def known_xy_m(self) -> NDArray[np.float64]:
         """(B, M, 2) the horizontal positions the ground knows now (the filter's estimate in RUCKIG mode)."""
-        if self.mode is FlightMode.IDEAL:
-            return self.true_xy_m()
-        return self._bm(ned_to_xyz(self.ground.estimator.pos_ned_m)[:, :2])
+        return self._bm(self._pos_known[:, :2].copy())
 
     def known_vel_xy_mps(self) -> NDArray[np.float64]:
-        if self.mode is FlightMode.IDEAL:
-            return self.true_vel_xy_mps()
-        return self._bm(ned_to_xyz(self.ground.estimator.vel_ned_mps)[:, :2])
+        return self._bm(self._vel_known[:, :2].copy())
 
     @property
     def time_s(self) -> float:
         return self._slot_index * self.slot_s
 
     def time_us(self) -> int:
-        """The simulated clock now, Unix microseconds (RUCKIG mode's MAVLink time base)."""
+        """The simulated clock now, Unix microseconds (the MAVLink time base)."""
         return self.config.start_time_us + round(self.time_s * 1e6)
 
     # -- episode ---------------------------------------------------------------------------------------
@@ -236,24 +223,63 @@ class Fleet:
             raise ValueError(
                 f"uav_xy_m must be finite with shape ({self.num_worlds}, {self.num_uavs}, 2), got {xy.shape}"
             )
-        self._pos_xy = xy.reshape(self.n, 2).copy()
-        self._vel_xy = np.zeros((self.n, 2))
+        if self._pending is not None:
+            raise RuntimeError("a slot is in flight: finish_step() before reset()")
+        rows = xy.reshape(self.n, 2)
+        self._pos = np.column_stack((rows, np.full(self.n, self.limits.altitude_m)))
+        self._vel = np.zeros((self.n, 3))
         self._slot_index = 0
         if self.mode is FlightMode.IDEAL:
+            self._pos_known, self._vel_known = self._pos.copy(), self._vel.copy()
             return
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        self._start_chain(ss)
-        self.planner.reset(self._pos_xy)
-        start_ned = xyz_to_ned(np.column_stack((self._pos_xy, np.full(self.n, self.limits.altitude_m))))
-        self.vehicles.reset(start_ned)
-        self.ground.estimator.reset(start_ned, np.zeros((self.n, 3)))
-        self._step = 0
-        self._next_due_us = dict.fromkeys(self._periods_us, 0)
-        self._telemetry_at(0)
+        seeds = ss.spawn(len(self._rows))
+        if self._chain is not None:
+            self._chain.reset(rows, seeds[0])
+            states = [(self._chain.true_state_xyz(), self._chain.known_state_xyz())]
+        else:
+            for worker, r, s in zip(self._workers, self._rows, seeds, strict=True):
+                worker.begin("reset", (rows[r], s))
+            states = [worker.finish() for worker in self._workers]
+        self._pos = np.concatenate([t[0] for t, _ in states])
+        self._vel = np.concatenate([t[1] for t, _ in states])
+        self._pos_known = np.concatenate([k[0] for _, k in states])
+        self._vel_known = np.concatenate([k[1] for _, k in states])
 
     # -- one slot --------------------------------------------------------------------------------------
     def step(self, accel_cmd_xy_mps2: NDArray) -> SlotFlight:
         """Fly one slot from commands (B, M, 2) in m/s^2 with norm <= a_max."""
+        self.begin_step(accel_cmd_xy_mps2)
+        return self.finish_step()
+
+    def begin_step(self, accel_cmd_xy_mps2: NDArray) -> None:
+        """Check the commands and start the slot (worker processes fly it while the caller goes on)."""
+        if self._pending is not None:
+            raise RuntimeError("a slot is already in flight: call finish_step()")
+        a = self._checked_commands(accel_cmd_xy_mps2)
+        if self.mode is FlightMode.IDEAL:
+            self._pending = self._step_ideal(a)
+        elif self._workers:
+            for worker, rows in zip(self._workers, self._rows, strict=True):
+                worker.begin("step", a[rows])
+            self._pending = a
+        else:
+            self._pending = a
+
+    def finish_step(self) -> SlotFlight:
+        """The slot started by begin_step, flown."""
+        if self._pending is None:
+            raise RuntimeError("no slot in flight: call begin_step() first")
+        pending, self._pending = self._pending, None
+        if isinstance(pending, SlotFlight):
+            flight = pending
+        else:
+            parts = [self._chain.step(pending)] if self._chain is not None else [w.finish() for w in self._workers]
+            flight = self._merge(parts)
+        self._slot_index += 1
+        return flight
+
+    def _checked_commands(self, accel_cmd_xy_mps2: NDArray) -> NDArray:
         a = np.asarray(accel_cmd_xy_mps2, dtype=np.float64)
         if a.shape != (self.num_worlds, self.num_uavs, 2):
             raise ValueError(
@@ -262,133 +288,84 @@ class Fleet:
         if not np.all(np.isfinite(a)):
             raise ValueError("accel_cmd_xy_mps2 holds NaN or infinite values")
         norm = np.linalg.norm(a, axis=-1)
-        if np.any(norm > self.limits.accel_max_mps2 * (1.0 + 1e-9)):
-            w, m = np.argwhere(norm > self.limits.accel_max_mps2 * (1.0 + 1e-9))[0]
+        over = norm > self.limits.accel_max_mps2 * (1.0 + 1e-9)
+        if np.any(over):
+            w, m = np.argwhere(over)[0]
             raise ValueError(
                 f"accel_cmd_xy_mps2[{w}, {m}] has norm {norm[w, m]:.6g} m/s^2 > a_max = {self.limits.accel_max_mps2}"
             )
-        a = a.reshape(self.n, 2)
-        flight = self._step_ideal(a) if self.mode is FlightMode.IDEAL else self._step_ruckig(a)
-        self._slot_index += 1
-        return flight
+        return a.reshape(self.n, 2)
 
     def _step_ideal(self, a: NDArray) -> SlotFlight:
         d, v_max = self.slot_s, self.limits.speed_max_mps
-        q0, v0 = self._pos_xy, self._vel_xy
+        q0, v0 = self._pos[:, :2], self._vel[:, :2]
         q1 = q0 + v0 * d + 0.5 * a * d * d
         v1 = v0 + a * d
         speed = np.linalg.norm(v1, axis=-1, keepdims=True)
         v1 = np.where(speed > v_max, v1 * (v_max / np.maximum(speed, 1e-300)), v1)
         energy = propulsion_power_w(np.linalg.norm(v0, axis=-1), self.power) * d
-        self._pos_xy, self._vel_xy = q1, v1
-        h = np.full((self.n, 1), self.limits.altitude_m)
-        end_pos = self._bm(np.hstack((q1, h)))
-        end_vel = self._bm(np.hstack((v1, np.zeros((self.n, 1)))))
+        start_pos, start_vel = self._pos, self._vel
+        self._pos = np.column_stack((q1, start_pos[:, 2]))
+        self._vel = np.column_stack((v1, np.zeros(self.n)))
+        self._pos_known, self._vel_known = self._pos.copy(), self._vel.copy()
         t0 = self._slot_index * d
-        flown_pos = np.stack((self._bm(np.hstack((q0, h))), end_pos), axis=2)
-        flown_vel = np.stack((self._bm(np.hstack((v0, np.zeros((self.n, 1))))), end_vel), axis=2)
         return SlotFlight(
-            pos_xyz_m=end_pos,
-            vel_xyz_mps=end_vel,
-            pos_est_xyz_m=end_pos.copy(),
-            vel_est_xyz_mps=end_vel.copy(),
+            pos_xyz_m=self._bm(self._pos.copy()),
+            vel_xyz_mps=self._bm(self._vel.copy()),
+            pos_est_xyz_m=self._bm(self._pos.copy()),
+            vel_est_xyz_mps=self._bm(self._vel.copy()),
             energy_fly_j=self._bm(energy),
             tracking_error_max_m=np.zeros((self.num_worlds, self.num_uavs)),
             times_s=np.array([t0, t0 + d]),
-            flown_pos_xyz_m=flown_pos,
-            flown_vel_xyz_mps=flown_vel,
+            flown_pos_xyz_m=self._bm(np.stack((start_pos, self._pos), axis=1)),
+            flown_vel_xyz_mps=self._bm(np.stack((start_vel, self._vel), axis=1)),
             slot_start_s=t0,
         )
 
-    def _telemetry_at(self, step: int) -> None:
-        """Send the telemetry due at this physics step and let the ground take it in."""
-        t_us = self.config.start_time_us + step * self._dt_us
-        due = set()
-        for name, period in self._periods_us.items():
-            if t_us - self.config.start_time_us >= self._next_due_us[name]:
-                due.add(name)
-                while self._next_due_us[name] <= t_us - self.config.start_time_us:
-                    self._next_due_us[name] += period
-        if due:
-            self.vehicles.send_telemetry(t_us, due)
-            self.ground.receive(t_us)
+    def _merge(self, parts: list[ChainSlot]) -> SlotFlight:
+        def cat(name: str) -> NDArray:
+            return np.concatenate([getattr(p, name) for p in parts])
 
-    def _next_telemetry_step(self) -> int:
-        next_us = min(self._next_due_us.values())
-        return -(-next_us // self._dt_us)
-
-    def _step_ruckig(self, a: NDArray) -> SlotFlight:
-        ref = self.planner.plan_slot(a)
-        h = self.limits.altitude_m
-        s0 = self._step
-        end = s0 + self._slot_steps
-        record = self._record
-        record.clear()
-        self.vehicles.dynamics.record_state(record)
-        sp_steps = self._sp_steps
-        sp_index = 0
-        zeros = np.zeros((self.n, 1))
-        step = s0
-        while True:
-            next_sp = s0 + sp_index * sp_steps
-            target = min(next_sp if next_sp < end else end, max(self._next_telemetry_step(), step), end)
-            if target > step:
-                self.vehicles.advance(target - step, record)
-                step = target
-            if self._next_telemetry_step() <= step:
-                self._telemetry_at(step)
-            if step == next_sp and step < end:
-                pos = xyz_to_ned(np.hstack((ref.pos_xy_m[:, sp_index], np.full((self.n, 1), h))))
-                vel = xyz_to_ned(np.hstack((ref.vel_xy_mps[:, sp_index], zeros)))
-                acc = xyz_to_ned(np.hstack((ref.accel_xy_mps2[:, sp_index], zeros)))
-                t_us = self.config.start_time_us + step * self._dt_us
-                self.ground.send_setpoints(t_us, pos, vel, acc)
-                self.vehicles.receive(t_us)
-                sp_index += 1
-            if step >= end and self._next_telemetry_step() > end:
-                break
-        self._step = end
-        times = record.times_s.copy()
-        flown_pos = ned_to_xyz(record.pos_ned_m)  # (T, N, 3)
-        flown_vel = ned_to_xyz(record.vel_ned_mps)
-        energy = propulsion_energy_j(times, record.horizontal_airspeed_mps(), self.power)
-        t0 = s0 * self._dt_us / 1e6
-        ref_xy, _, _ = ref.sample(times - t0)  # (N, T, 2)
-        err = np.linalg.norm(flown_pos[..., :2].transpose(1, 0, 2) - ref_xy, axis=-1)
-        dyn = self.vehicles.dynamics
-        est = self.ground.estimator
+        self._pos, self._vel = cat("pos_xyz_m"), cat("vel_xyz_mps")
+        self._pos_known, self._vel_known = cat("pos_est_xyz_m"), cat("vel_est_xyz_mps")
         return SlotFlight(
-            pos_xyz_m=self._bm(ned_to_xyz(dyn.pos_ned_m)),
-            vel_xyz_mps=self._bm(ned_to_xyz(dyn.vel_ned_mps)),
-            pos_est_xyz_m=self._bm(ned_to_xyz(est.pos_ned_m)),
-            vel_est_xyz_mps=self._bm(ned_to_xyz(est.vel_ned_mps)),
-            energy_fly_j=self._bm(energy),
-            tracking_error_max_m=self._bm(err.max(axis=1)),
-            times_s=times,
-            flown_pos_xyz_m=self._bm(flown_pos.transpose(1, 0, 2)),
-            flown_vel_xyz_mps=self._bm(flown_vel.transpose(1, 0, 2)),
-            slot_start_s=t0,
-            reference=ref,
-            failsafe_active=self._bm(dyn.failsafe_active),
+            pos_xyz_m=self._bm(self._pos.copy()),
+            vel_xyz_mps=self._bm(self._vel.copy()),
+            pos_est_xyz_m=self._bm(self._pos_known.copy()),
+            vel_est_xyz_mps=self._bm(self._vel_known.copy()),
+            energy_fly_j=self._bm(cat("energy_fly_j")),
+            tracking_error_max_m=self._bm(cat("tracking_error_max_m")),
+            times_s=parts[0].times_s,
+            flown_pos_xyz_m=self._bm(cat("flown_pos_xyz_m")),
+            flown_vel_xyz_mps=self._bm(cat("flown_vel_xyz_mps")),
+            slot_start_s=parts[0].slot_start_s,
+            reference=SlotReference.concatenate([p.reference for p in parts]),
+            failsafe_active=self._bm(cat("failsafe_active")),
         )
 
+    # -- MAVLink extras --------------------------------------------------------------------------------
     def send_named_values(self, values: dict[str, NDArray]) -> None:
         """NAMED_VALUE_FLOAT from every UAV now (RUCKIG mode): name -> (B, M) values."""
         if self.mode is not FlightMode.RUCKIG:
             raise ValueError("named values travel over MAVLink: only in RUCKIG mode")
-        t_us = self.config.start_time_us + self._step * self._dt_us
-        self.vehicles.send_named_values(t_us, {k: np.asarray(v).reshape(self.n) for k, v in values.items()})
-        self.ground.receive(t_us)
+        rows = {k: np.asarray(v, dtype=np.float64).reshape(self.n) for k, v in values.items()}
+        if self._chain is not None:
+            self._chain.send_named_values(rows)
+        else:
+            for worker, r in zip(self._workers, self._rows, strict=True):
+                worker.named_values({k: v[r] for k, v in rows.items()})
+
+    def link_counts(self) -> dict[str, NDArray]:
+        """Per-UAV link counters, (B, M) each (RUCKIG mode)."""
+        if self.mode is not FlightMode.RUCKIG:
+            raise ValueError("link counters exist only in RUCKIG mode")
+        parts = [self._chain.link_counts()] if self._chain is not None else [w.counts() for w in self._workers]
+        return {k: self._bm(np.concatenate([p[k] for p in parts])) for k in parts[0]}
 
     def close(self) -> None:
-        """Release the links (memory pipes hold nothing outside the process; kept for symmetry with UDP)."""
-        if self.mode is FlightMode.RUCKIG:
-            for pipe in self._pipes:
-                pipe.close()
-
-
-def _whole(value: float, what: str) -> int:
-    n = round(value)
-    if n < 1 or abs(value - n) > 1e-9 * max(1.0, abs(value)):
-        raise ValueError(f"{what} = {value!r}: must be a whole number >= 1")
-    return n
+        """Stop the worker processes and release the links."""
+        if self._chain is not None:
+            self._chain.close()
+        for worker in self._workers:
+            worker.close()
+        self._workers = []

@@ -8,7 +8,7 @@ The MEC plane: x and y in metres over the square service region [0, X]^2, altitu
 
 The geodetic home (latitude, longitude, altitude above mean sea level) sits at that origin; global
 positions are a flat-earth offset from it, vectorised, that agrees with pymavlink's great-circle
-``mavextra.gps_offset`` to centimetres over the region (the tests compare the two).
+``mavextra.gps_offset`` to a few centimetres over a kilometre (the tests compare the two).
 """
 
 from __future__ import annotations

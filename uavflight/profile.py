@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import ruckig
@@ -426,6 +426,23 @@ class SlotReference:
     _origin_xy_m: NDArray[np.float64] = field(repr=False)
     _turn: NDArray[np.complex128] = field(repr=False)
     _profiles: JerkProfiles = field(repr=False)
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[SlotReference]) -> SlotReference:
+        """Several groups' references of the same slot as one, their UAV rows in the order given."""
+        if not parts:
+            raise ValueError("concatenate needs at least one SlotReference")
+        first = parts[0]
+        for other in parts[1:]:
+            if other.slot_s != first.slot_s or not np.array_equal(other.times_s, first.times_s):
+                raise ValueError("concatenate: the references are of different slots or setpoint rates")
+        rows = {
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in fields(cls)
+            if f.name not in ("slot_s", "times_s", "_profiles")
+        }
+        profiles = JerkProfiles(np.concatenate([p._profiles.coef for p in parts]))
+        return cls(slot_s=first.slot_s, times_s=first.times_s, _profiles=profiles, **rows)
 
     def sample(self, times_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         """The exact reference at times_s (T,) from the slot's start, in [0, slot_s].

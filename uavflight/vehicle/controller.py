@@ -121,8 +121,9 @@ class PositionController:
     It reads the fused state (R, N) it is given (see ``StateRows``) and writes the command into
     ``command`` (4, N): tilt vector north, east (tangent of the tilt), 1, collective thrust per unit mass
     (m/s^2), laid out like the state's actuator block. It also leaves ``acc_cmd`` (3, N), the limited
-    acceleration command, and which vehicles it had to limit in ``tilt_limited`` and ``thrust_limited``
-    (N,) bool (the latter: the upward thrust was cut at T_min or T_max).
+    acceleration command, and which vehicles it had to limit, (N,) bool: ``tilt_limited`` (the horizontal
+    part was cut) and ``thrust_limited`` (the upward part was cut at T_max, or, where the vertical loop
+    integrates and so needs to know, at T_min).
     """
 
     def __init__(
@@ -333,9 +334,7 @@ class GuidedMode:
         self._event_step.fill(step + self._timeout_steps)
         self.next_event_step = step + self._timeout_steps
 
-    def handle_events(
-        self, step: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64]
-    ) -> None:
+    def handle_events(self, step: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64]) -> None:
         """Run the events due at ``step`` (before that step is integrated); pos, vel: (3, N) the vehicles'."""
         due = self._event_step <= step
         stopping = np.flatnonzero(due & (self.phase == ReferencePhase.BRAKING))

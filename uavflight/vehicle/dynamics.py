@@ -2,11 +2,11 @@
 
 N is B worlds x M UAVs flattened. The model per vehicle:
 
-    dp/dt = v
-    dv/dt = (T / m) d(t) + g0 e_down - k |v - w| (v - w),       d(t) = (t_n, t_e, -1) / sqrt(1 + |t|^2)
-    dt/dt = (t_cmd - t) / tau_att,   dT/dt = (T_cmd - T) / tau_motor
+    p' = v
+    v' = (T / m) u(s) + g0 e_down - k |v - w| (v - w),       u(s) = (s_n, s_e, -1) / sqrt(1 + |s|^2)
+    s' = (s_cmd - s) / tau_att,   T' = (T_cmd - T) / tau_motor
 
-with the collective thrust T along the body's up axis d (yaw held at 0; t is the tilt vector of
+with the collective thrust T along the body's up axis u (yaw held at 0; s is the tilt vector of
 controller.py, whose norm is tan(tilt)), quadratic fuselage drag on the air-relative velocity (k = 1/2 rho
 S_FP / m with Zeng 2019's S_FP, see params.py), the wind w of wind.py (calm by default), and first-order
 lags on attitude and thrust.
@@ -93,8 +93,7 @@ class FlightRecord:
         """Raise unless num_samples more samples fit."""
         if self._size + num_samples > self.capacity_steps:
             raise ValueError(
-                f"FlightRecord holds {self._size} of {self.capacity_steps} samples; "
-                f"{num_samples} more do not fit"
+                f"FlightRecord holds {self._size} of {self.capacity_steps} samples; {num_samples} more do not fit"
             )
 
     def _take_slot(self) -> int:

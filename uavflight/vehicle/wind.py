@@ -26,7 +26,7 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight.checks import require_finite, require_nonnegative, require_positive
+from uavflight.checks import require_enum, require_finite, require_nonnegative, require_positive
 from uavflight.limits import KinematicLimits
 
 _FEET_PER_M = 1.0 / 0.3048
@@ -87,14 +87,10 @@ class WindParams:
     gust_advection_speed_mps: float = _LIGHT_W20_MPS
 
     def __post_init__(self) -> None:
-        if not isinstance(self.model, WindModel):
-            members = ", ".join(f"WindModel.{m.name}" for m in WindModel)
-            raise ValueError(f"WindParams.model = {self.model!r}: must be one of {members}")
+        require_enum(self, "model", WindModel)
         require_finite(self, ("mean_north_mps", "mean_east_mps", "mean_down_mps"))
         require_nonnegative(self, ("gust_sigma_horizontal_mps", "gust_sigma_vertical_mps"))
-        require_positive(
-            self, ("gust_length_horizontal_m", "gust_length_vertical_m", "gust_advection_speed_mps")
-        )
+        require_positive(self, ("gust_length_horizontal_m", "gust_length_vertical_m", "gust_advection_speed_mps"))
 
     @property
     def mean_ned_mps(self) -> NDArray[np.float64]:

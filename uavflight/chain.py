@@ -1,0 +1,241 @@
+"""The RUCKIG flight chain for one group of n UAVs (a slice of the fleet's worlds), in one process.
+
+Per slot (DESIGN.md step 4): the planner's jerk-limited reference, sampled at the setpoint rate, goes out
+as SET_POSITION_TARGET_LOCAL_NED over each UAV's MAVLink link; the simulated multirotors parse their
+frames and fly them at the physics rate; their telemetry comes back over the same links at the
+telemetry rates; the ground parses it and fuses the position fixes in its Kalman filter; the propulsion
+energy integrates P(||v_air||) over the flown samples.
+
+Events run on the physics-step grid: the setpoints of a slot at its steps 0, k, 2k, ... (k = physics
+steps per setpoint), each telemetry stream at the first step at or after it falls due. Telemetry due at
+a slot's last instant belongs to that slot, so the estimate a slot ends with has seen its last fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavflight.energy import RotorcraftPowerParams, propulsion_energy_j
+from uavflight.estimation import PositionEstimator
+from uavflight.frames import ned_to_xyz, xyz_to_ned
+from uavflight.ground import GroundStation
+from uavflight.limits import KinematicLimits
+from uavflight.mavlink_links import MemoryPipe
+from uavflight.profile import JerkLimitedPlanner, SlotReference
+from uavflight.tlog import TlogWriter
+from uavflight.vehicle.dynamics import FlightRecord
+from uavflight.vehicle.multirotor import SimulatedMultirotors
+
+
+@dataclass(frozen=True)
+class ChainSlot:
+    """One flown slot of a chain's n UAVs, UAV-major arrays (MEC frame).
+
+    pos/vel (n, 3) true at the slot's end; pos_est/vel_est (n, 3) the filter's; energy_fly_j (n,);
+    tracking_error_max_m (n,); times_s (T,) since reset; flown_pos/flown_vel (n, T, 3); reference the
+    slot's reference; failsafe_active (n,).
+    """
+
+    pos_xyz_m: NDArray[np.float64]
+    vel_xyz_mps: NDArray[np.float64]
+    pos_est_xyz_m: NDArray[np.float64]
+    vel_est_xyz_mps: NDArray[np.float64]
+    energy_fly_j: NDArray[np.float64]
+    tracking_error_max_m: NDArray[np.float64]
+    times_s: NDArray[np.float64]
+    flown_pos_xyz_m: NDArray[np.float64]
+    flown_vel_xyz_mps: NDArray[np.float64]
+    slot_start_s: float
+    reference: SlotReference
+    failsafe_active: NDArray[np.bool_]
+
+
+def whole_number(value: float, what: str) -> int:
+    """value as an int, or a ValueError naming what it is when it is not a whole number >= 1."""
+    n = round(value)
+    if n < 1 or abs(value - n) > 1e-9 * max(1.0, abs(value)):
+        raise ValueError(f"{what} = {value!r}: must be a whole number >= 1")
+    return n
+
+
+class FlightChain:
+    """n UAVs flown through ruckig -> MAVLink -> vehicles -> telemetry -> filter (module docstring)."""
+
+    def __init__(
+        self,
+        sysids: list[int],
+        *,
+        limits: KinematicLimits,
+        slot_s: float,
+        power: RotorcraftPowerParams,
+        config: object,
+        recorder: TlogWriter | None = None,
+    ) -> None:
+        # config is a uavflight.fleet.FleetConfig (typed loosely: fleet imports this module).
+        self.sysids = list(sysids)
+        self.n = len(sysids)
+        self.limits, self.slot_s, self.power, self.config = limits, slot_s, power, config
+        self.recorder = recorder
+        rate = config.vehicle.physics_rate_hz
+        self._dt_us = whole_number(1e6 / rate, "1e6 / physics_rate_hz (physics step in microseconds)")
+        self._slot_steps = whole_number(slot_s * rate, "slot_s * physics_rate_hz (physics steps per slot)")
+        self._sp_steps = whole_number(rate / config.setpoint_rate_hz, "physics_rate_hz / setpoint_rate_hz")
+        self.planner = JerkLimitedPlanner(self.n, limits, slot_s, config.setpoint_rate_hz)
+        self._record = FlightRecord(self.n, self._slot_steps + 1)
+        self._periods_us = {name: round(1e6 / hz) for name, hz in config.telemetry.streams().items() if hz > 0}
+        self.vehicles: SimulatedMultirotors | None = None
+        self.ground: GroundStation | None = None
+        self._pipes: list[MemoryPipe] = []
+
+    # -- episode ---------------------------------------------------------------------------------------
+    def reset(self, uav_xy_m: NDArray, seed: np.random.SeedSequence) -> None:
+        """UAVs at rest at uav_xy_m (n, 2), at the flight altitude, fresh links, time 0."""
+        cfg = self.config
+        self.close()
+        self._pipes = [MemoryPipe() for _ in range(self.n)]
+        signing = cfg.signing()
+        self.vehicles = SimulatedMultirotors(
+            [p.vehicle for p in self._pipes],
+            self.sysids,
+            params=cfg.vehicle,
+            wind=cfg.wind,
+            fix_noise=cfg.estimator.noise,
+            battery=cfg.battery,
+            power=self.power,
+            home=cfg.home,
+            boot_time_us=cfg.start_time_us,
+            seed=seed,
+            signing=signing,
+        )
+        self.ground = GroundStation(
+            [p.ground for p in self._pipes],
+            self.sysids,
+            PositionEstimator(self.n, cfg.estimator),
+            boot_time_us=cfg.start_time_us,
+            signing=signing,
+            recorder=self.recorder,
+        )
+        self.planner.reset(uav_xy_m)
+        start_ned = xyz_to_ned(np.column_stack((uav_xy_m, np.full(self.n, self.limits.altitude_m))))
+        self.vehicles.reset(start_ned)
+        self.ground.estimator.reset(start_ned, np.zeros((self.n, 3)))
+        self._step = 0
+        self._next_due_us = dict.fromkeys(self._periods_us, 0)
+        self._telemetry_at(0)
+
+    # -- state -----------------------------------------------------------------------------------------
+    def true_state_xyz(self) -> tuple[NDArray, NDArray]:
+        dyn = self.vehicles.dynamics
+        return ned_to_xyz(dyn.pos_ned_m), ned_to_xyz(dyn.vel_ned_mps)
+
+    def known_state_xyz(self) -> tuple[NDArray, NDArray]:
+        est = self.ground.estimator
+        return ned_to_xyz(est.pos_ned_m), ned_to_xyz(est.vel_ned_mps)
+
+    def time_us(self) -> int:
+        return self.config.start_time_us + self._step * self._dt_us
+
+    # -- one slot --------------------------------------------------------------------------------------
+    def step(self, accel_cmd_xy_mps2: NDArray) -> ChainSlot:
+        """Fly one slot from commands (n, 2) m/s^2 (checked by the caller)."""
+        ref = self.planner.plan_slot(accel_cmd_xy_mps2)
+        s0 = self._step
+        end = s0 + self._slot_steps
+        record = self._record
+        record.clear()
+        self.vehicles.dynamics.record_state(record)
+        altitude = np.full((self.n, 1), self.limits.altitude_m)
+        zeros = np.zeros((self.n, 1))
+        sp_index, step = 0, s0
+        while True:
+            next_sp = s0 + sp_index * self._sp_steps
+            target = min(next_sp if next_sp < end else end, max(self._next_telemetry_step(), step), end)
+            if target > step:
+                self.vehicles.advance(target - step, record)
+                step = target
+            if self._next_telemetry_step() <= step:
+                self._telemetry_at(step)
+            if step == next_sp and step < end:
+                pos = xyz_to_ned(np.hstack((ref.pos_xy_m[:, sp_index], altitude)))
+                vel = xyz_to_ned(np.hstack((ref.vel_xy_mps[:, sp_index], zeros)))
+                acc = xyz_to_ned(np.hstack((ref.accel_xy_mps2[:, sp_index], zeros)))
+                t_us = self.config.start_time_us + step * self._dt_us
+                self.ground.send_setpoints(t_us, pos, vel, acc)
+                self.vehicles.receive(t_us)
+                sp_index += 1
+            if step >= end and self._next_telemetry_step() > end:
+                break
+        self._step = end
+        times = record.times_s.copy()
+        flown_pos = ned_to_xyz(record.pos_ned_m).transpose(1, 0, 2)  # (n, T, 3)
+        flown_vel = ned_to_xyz(record.vel_ned_mps).transpose(1, 0, 2)
+        energy = propulsion_energy_j(times, record.horizontal_airspeed_mps(), self.power)
+        t0 = s0 * self._dt_us / 1e6
+        ref_xy, _, _ = ref.sample(times - t0)
+        tracking = np.linalg.norm(flown_pos[..., :2] - ref_xy, axis=-1).max(axis=1)
+        pos, vel = self.true_state_xyz()
+        pos_est, vel_est = self.known_state_xyz()
+        return ChainSlot(
+            pos_xyz_m=pos,
+            vel_xyz_mps=vel,
+            pos_est_xyz_m=pos_est,
+            vel_est_xyz_mps=vel_est,
+            energy_fly_j=energy,
+            tracking_error_max_m=tracking,
+            times_s=times,
+            flown_pos_xyz_m=flown_pos,
+            flown_vel_xyz_mps=flown_vel,
+            slot_start_s=t0,
+            reference=ref,
+            failsafe_active=self.vehicles.dynamics.failsafe_active,
+        )
+
+    def _telemetry_at(self, step: int) -> None:
+        """Send the telemetry due at this physics step and let the ground take it in."""
+        since_us = step * self._dt_us
+        due = set()
+        for name, period in self._periods_us.items():
+            if since_us >= self._next_due_us[name]:
+                due.add(name)
+                while self._next_due_us[name] <= since_us:
+                    self._next_due_us[name] += period
+        if due:
+            t_us = self.config.start_time_us + since_us
+            self.vehicles.send_telemetry(t_us, due)
+            self.ground.receive(t_us)
+
+    def _next_telemetry_step(self) -> int:
+        return -(-min(self._next_due_us.values()) // self._dt_us)
+
+    def send_named_values(self, values: dict[str, NDArray]) -> None:
+        """NAMED_VALUE_FLOAT from every UAV now: name -> (n,) values."""
+        t_us = self.time_us()
+        self.vehicles.send_named_values(t_us, values)
+        self.ground.receive(t_us)
+
+    def link_counts(self) -> dict[str, NDArray]:
+        """Per-UAV counters of both sides of the links (n,) each."""
+        v, g = self.vehicles.counts, self.ground.counts
+        vehicle_stats = [e.stats for e in self.vehicles.endpoints]
+        ground_stats = [e.stats for e in self.ground.endpoints]
+        return {
+            "setpoints_accepted": v.setpoints_accepted.copy(),
+            "setpoints_foreign": v.foreign.copy(),
+            "uplink_unsupported": v.unsupported.copy(),
+            "uplink_bad_frames": np.array([s.frames_bad for s in vehicle_stats]),
+            "uplink_unsigned_rejected": np.array(
+                [s.frames_unsigned_rejected + s.frames_bad_signature for s in vehicle_stats]
+            ),
+            "fixes": g.fixes.copy(),
+            "telemetry_other": g.other_telemetry.copy(),
+            "downlink_bad_frames": np.array([s.frames_bad for s in ground_stats]),
+        }
+
+    def close(self) -> None:
+        for pipe in self._pipes:
+            pipe.close()
+        self._pipes = []
+
