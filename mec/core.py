@@ -33,6 +33,7 @@ from mec.scenario import draw_positions
 from mec.tasks import TaskBatch, draw_tasks
 from uavflight.checks import require_int_at_least
 from uavflight.fleet import Fleet, FleetConfig, FlightMode
+from uavflight.tlog import TlogWriter
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,9 @@ def check_and_clip(actions: NDArray, shape: tuple[int, ...], who: str) -> tuple[
 class MecCore:
     """B worlds of the paper's multi-agent MDP (see the module docstring for the order of a slot)."""
 
-    def __init__(self, config: EnvConfig | None = None, num_worlds: int = 1) -> None:
+    def __init__(
+        self, config: EnvConfig | None = None, num_worlds: int = 1, *, recorder: TlogWriter | None = None
+    ) -> None:
         self.config = config if config is not None else EnvConfig()
         self.num_worlds = num_worlds
         require_int_at_least(self, "num_worlds", 1)
@@ -112,6 +115,7 @@ class MecCore:
             slot_s=p.scenario.slot_s,
             power=p.power,
             config=self.config.fleet,
+            recorder=recorder,
         )
         self._totals = EpisodeTotals(p, num_worlds)
         self.phase = Phase.DONE
@@ -211,6 +215,10 @@ class MecCore:
         else:
             self._begin_slot()
         return StepResult(terms.ue_reward, terms.uav_reward, truncated, info, episode)
+
+    def close(self) -> None:
+        """Stop the fleet's worker processes, if it has any."""
+        self.fleet.close()
 
     def _require(self, phase: Phase) -> None:
         if self.phase is Phase.DONE:

@@ -88,7 +88,7 @@ class MecAECEnv(AECEnv):
     @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
     def observation_space(self, agent: str) -> gym_spaces.Box:
         dim = self.layout.ue_obs_dim if agent.startswith("ue_") else self.layout.uav_obs_dim
-        return observation_box(dim)
+        return observation_box(dim, self.core.params)
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> gym_spaces.Box:
@@ -162,7 +162,7 @@ class MecAECEnv(AECEnv):
         return None
 
     def close(self) -> None:
-        self.core.fleet.close()
+        self.core.close()
 
 
 def env(**kwargs: Any) -> MecAECEnv:

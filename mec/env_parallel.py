@@ -64,7 +64,7 @@ class MecParallelEnv(ParallelEnv):
     @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
     def observation_space(self, agent: str) -> gym_spaces.Box:
         dim = self.layout.ue_obs_dim if agent.startswith("ue_") else self.layout.uav_obs_dim
-        return observation_box(dim)
+        return observation_box(dim, self.core.params)
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> gym_spaces.Box:
@@ -122,7 +122,7 @@ class MecParallelEnv(ParallelEnv):
         return None
 
     def close(self) -> None:
-        self.core.fleet.close()
+        self.core.close()
 
 
 def parallel_env(**kwargs: Any) -> MecParallelEnv:

@@ -13,6 +13,7 @@ from gymnasium import spaces as gym_spaces
 
 from mec.core import EnvConfig
 from mec.episode_stats import EpisodeSummary, SlotInfo
+from mec.params import SystemParams
 from mec.spaces import Layout
 from uavflight.fleet import FlightMode
 
@@ -60,9 +61,17 @@ def agent_names(layout: Layout) -> tuple[list[str], list[str]]:
     return [f"ue_{k}" for k in range(layout.num_ues)], [f"uav_{m}" for m in range(layout.num_uavs)]
 
 
-def observation_box(dim: int) -> gym_spaces.Box:
-    # Positions are normalised by X but a UAV may leave the region, so the box is unbounded.
-    return gym_spaces.Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float32)
+def observation_box(dim: int, params: SystemParams) -> gym_spaces.Box:
+    """Every component is a flag, a share, a size over D_max, a velocity over v_max or a position over X.
+
+    Positions bound the rest: a UAV starts inside [0, X]^2 and cannot get further than its flight over an
+    episode; half again of v_max and 100 m cover the autopilot's overshoot and the filter's error.
+    """
+    reach = (1.5 * params.flight.speed_max_mps * params.scenario.num_slots * params.scenario.slot_s + 100.0) / (
+        params.region_size_m
+    )
+    reach = max(reach, 2.0)
+    return gym_spaces.Box(low=-reach, high=1.0 + reach, shape=(dim,), dtype=np.float32)
 
 
 def action_box(dim: int) -> gym_spaces.Box:

@@ -32,8 +32,10 @@ class KinematicLimits:
     separation_min_m: float = 50.0  # d_min, MODEL.md fill-in (UAV safe separation)
     region_size_m: float = 1000.0  # X, Table I
     altitude_m: float = 200.0  # H, Table I
-    # How far the flown altitude may stray from H; a few times the vehicle's measured hold error.
-    altitude_tolerance_m: float = 2.0
+    # How far the flown altitude may stray from H. The vehicle holds H to under a centimetre; what a
+    # validator reads is telemetry with the vertical fix noise (sigma 0.5 m), and 6 sigma keeps that
+    # noise alone from ever tripping it.
+    altitude_tolerance_m: float = 3.0
     # How far the flown horizontal position may stray from its reference (README gives the measured p95, max).
     tracking_tolerance_m: float = 3.0
 

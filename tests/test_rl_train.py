@@ -1,0 +1,129 @@
+"""The trainer and its CLIs on tiny budgets: every algorithm x flight mode, resume, checkpoints, evaluation."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from rl.checkpoint import CheckpointError, load_checkpoint
+from rl.config import Algo, TrainConfig
+from rl.train import build_parser, config_from_args
+from rl.trainer import METRIC_COLUMNS, Trainer
+
+TINY = ["--ues", "4", "--uavs", "2", "--episode-length", "8", "--n-envs", "2", "--eval-episodes", "2", "--no-progress"]
+TIMING = {"sps", "wall_s", "env_share", "inference_share", "update_share"}
+
+
+def run_cli(module, *args, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def tiny_config(algo="bmappo", flight="ideal", episodes=4):
+    args = build_parser().parse_args([*TINY, "--algo", algo, "--flight", flight, "--episodes", str(episodes)])
+    return config_from_args(args)
+
+
+@pytest.mark.parametrize("algo", ["bmappo", "mappo"])
+@pytest.mark.parametrize("flight", ["ideal", "ruckig"])
+def test_every_algorithm_and_flight_mode_trains_through_the_cli(tmp_path, algo, flight):
+    out = tmp_path / "run"
+    proc = run_cli("rl.train", *TINY, "--algo", algo, "--flight", flight, "--episodes", "4", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert {"config.json", "metrics.csv", "checkpoint.pt", "checkpoint_best.pt", "summary.json", "tb"} <= {
+        p.name for p in out.iterdir()
+    }
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert [int(r["episode"]) for r in rows] == [1, 2, 3, 4]
+    assert set(METRIC_COLUMNS) == set(rows[0])
+    assert all(np.isfinite(float(r["ue_policy_loss"])) for r in rows)
+    config = TrainConfig.from_json((out / "config.json").read_text())
+    assert config.algo is Algo(algo) and config.env.flight.value == flight
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["evaluation"]["episodes"] == 2
+    assert 0.0 <= summary["evaluation"]["deadline_met_wc"] <= 1.0
+    assert list((out / "tb").iterdir()), "no TensorBoard events"
+
+
+def test_defaults_are_the_papers():
+    config = config_from_args(build_parser().parse_args([]))
+    assert config.algo is Algo.BMAPPO and config.episodes == 300
+    assert config.env.params.scenario.num_slots == 200 and config.env.params.num_ues == 20
+    assert config.env.flight.value == "ideal"
+    assert config.mappo.learning_rate == 5e-4 and config.mappo.gamma == 0.98 and config.mappo.reward_clip == 5.0
+
+
+def test_set_overrides_reach_any_parameter_and_bad_ones_are_named():
+    args = build_parser().parse_args(["--set", "env.params.channel.csi_error_rel=0.1", "--set", "mappo.epochs=7"])
+    config = config_from_args(args)
+    assert config.env.params.channel.csi_error_rel == 0.1 and config.mappo.epochs == 7
+    proc = run_cli("rl.train", "--set", "env.params.channel.nonsense=1")
+    assert proc.returncode == 2 and "nonsense" in proc.stderr
+    proc = run_cli("rl.train", "--episodes", "10", "--n-envs", "4")
+    assert proc.returncode == 2 and "multiple of n_envs" in proc.stderr
+    proc = run_cli("rl.train", "--set", "env.params.channel.csi_error_rel=1.5")
+    assert proc.returncode == 2 and "csi_error_rel" in proc.stderr
+
+
+def _comparable(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+def test_resume_matches_an_uninterrupted_run(tmp_path):
+    config = tiny_config(episodes=8)
+    whole = Trainer(config, tmp_path / "whole", progress=False).run()
+    Trainer(config, tmp_path / "cut", progress=False).run(stop_after_iterations=2)
+    assert not (tmp_path / "cut" / "summary.json").exists()
+    with pytest.raises(ValueError, match="--resume"):
+        Trainer(config, tmp_path / "cut", progress=False)
+    resumed = Trainer(config, tmp_path / "cut", resume=True, progress=False).run()
+    assert _comparable(resumed.history) == _comparable(whole.history)
+    a = load_checkpoint(tmp_path / "whole" / "checkpoint.pt")
+    b = load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
+    for key in a["ue"]:
+        assert torch.equal(a["ue"][key], b["ue"][key]), key
+    assert resumed.evaluation == whole.evaluation
+
+
+def test_resume_refuses_another_config_and_corrupt_files(tmp_path):
+    config = tiny_config(episodes=4)
+    Trainer(config, tmp_path / "run", progress=False).run(stop_after_iterations=1)
+    other = tiny_config(algo="mappo", episodes=4)
+    with pytest.raises(CheckpointError, match="algo"):
+        Trainer(other, tmp_path / "run", resume=True, progress=False)
+    checkpoint = tmp_path / "run" / "checkpoint.pt"
+    data = checkpoint.read_bytes()
+    checkpoint.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        Trainer(config, tmp_path / "run", resume=True, progress=False)
+    checkpoint.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="checkpoint"):
+        load_checkpoint(checkpoint)
+    torch.save({"format": "something-else"}, checkpoint)
+    with pytest.raises(CheckpointError, match="not a uavmec checkpoint"):
+        load_checkpoint(checkpoint)
+    proc = run_cli("rl.evaluate", "--checkpoint", str(checkpoint))
+    assert proc.returncode == 2 and "not a uavmec checkpoint" in proc.stderr
+
+
+def test_evaluate_a_checkpoint_in_either_flight_mode_and_the_baselines(tmp_path):
+    out = tmp_path / "run"
+    Trainer(tiny_config(episodes=2), out, progress=False).run()
+    for flight in ("ideal", "ruckig"):
+        proc = run_cli(
+            "rl.evaluate", "--checkpoint", str(out / "checkpoint.pt"), "--episodes", "2", "--flight", flight, "--json"
+        )
+        assert proc.returncode == 0, proc.stderr
+        figures = json.loads(proc.stdout)
+        assert figures["flight"] == flight and figures["episodes"] == 2
+        assert {"weighted_energy_j", "deadline_met_wc", "deadline_met_real", "collisions"} <= set(figures)
+    proc = run_cli("rl.evaluate", "--policy", "heuristic", "--ues", "4", "--uavs", "2", "--episodes", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "weighted_energy_j" in proc.stdout
+    proc = run_cli("rl.evaluate", "--policy", "random", "--episodes", "0")
+    assert proc.returncode == 2 and "--episodes" in proc.stderr
