@@ -7,7 +7,6 @@ kinematics (``--flight ideal``); the README's main job adds ``--flight ruckig``.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 from dataclasses import dataclass, field
 from enum import Enum
@@ -19,6 +18,7 @@ from mec.core import EnvConfig
 from rl.distributions import PolicyDistribution
 from rl.mappo import MappoConfig
 from uavflight.checks import require_enum, require_int_at_least
+from uavflight.fleet import FleetConfig
 
 
 class Algo(Enum):
@@ -48,14 +48,19 @@ class TrainConfig:
     seed: int = 0
     device: Device = Device.CPU
     eval_episodes: int = 10  # deterministic evaluation at the end of training (summary.json)
-    torch_threads: int = 1  # small MLPs: one thread beats two that fight the environment for the cores
-    env: EnvConfig = field(default_factory=EnvConfig)
+    # Torch threads for small MLPs: one while the environment steps (the flight workers want the other
+    # core), two for the PPO update, when nothing else runs (measured: 1.2 s -> 0.74 s per update).
+    rollout_threads: int = 1
+    update_threads: int = 2
+    # Two flight worker processes: in RUCKIG mode the chain is per-frame pymavlink work under the GIL,
+    # and a second process is how the second core helps (ignored in IDEAL mode).
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(fleet=FleetConfig(workers=2)))
     mappo: MappoConfig = field(default_factory=MappoConfig)
 
     def __post_init__(self) -> None:
         require_enum(self, "algo", Algo)
         require_enum(self, "device", Device)
-        for name in ("episodes", "n_envs", "eval_episodes", "torch_threads"):
+        for name in ("episodes", "n_envs", "eval_episodes", "rollout_threads", "update_threads"):
             require_int_at_least(self, name, 1)
         require_int_at_least(self, "seed", 0)
         if self.episodes % self.n_envs:
@@ -105,11 +110,6 @@ def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
 
     walk(ja, jb, prefix)
     return out
-
-
-def suggest(name: str, choices: list[str]) -> str:
-    close = difflib.get_close_matches(name, choices, n=1)
-    return f" (did you mean {close[0]}?)" if close else ""
 
 
 def replace_env(config: TrainConfig, **changes: Any) -> TrainConfig:

@@ -1,4 +1,4 @@
-"""MAPPO for one agent group: a shared actor, a centralised critic on (global state, agent id), PPO updates.
+"""MAPPO for one agent group: a shared actor, a centralised critic on the global state and agent id, PPO.
 
 As the MAPPO reference implementation (Yu et al. 2022, on-policy/) does it: PPO clipping of the
 probability ratio, an entropy bonus, value normalisation (ValueNorm; advantages come from de-normalised
@@ -68,18 +68,20 @@ class MappoConfig:
 
 @dataclass
 class GroupBatch:
-    """One group's rollout, flattened over (time, world, agent) for the update.
+    """One group's rollout for the update: the actor's samples flattened over (time, world, agent), the
+    critic's over (time, world) with a value per agent.
 
-    obs (N, obs_dim), critic_in (N, state_dim + n_agents), actions (N, action_dim), logp (N,),
-    values_norm (N,) the critic's normalised values at rollout, advantages (N,), returns (N,).
+    obs (N, obs_dim), actions (N, action_dim), logp (N,), advantages (N,) with N = T B n;
+    state (S, state_dim), values_norm (S, n) the critic's normalised values at rollout, returns (S, n)
+    with S = T B.
     """
 
     obs: torch.Tensor
-    critic_in: torch.Tensor
     actions: torch.Tensor
     logp: torch.Tensor
-    values_norm: torch.Tensor
     advantages: torch.Tensor
+    state: torch.Tensor
+    values_norm: torch.Tensor
     returns: torch.Tensor
 
 
@@ -116,17 +118,10 @@ class MappoGroup(nn.Module):
         self.config = config
         self.num_agents = num_agents
         self.actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
-        self.critic = Critic(state_dim + num_agents, config.critic_hidden)
+        self.critic = Critic(state_dim, num_agents, config.critic_hidden)
         self.value_norm = ValueNorm()
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, eps=1e-5)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.learning_rate, eps=1e-5)
-        self.register_buffer("agent_ids", torch.eye(num_agents))
-
-    def critic_input(self, state: torch.Tensor) -> torch.Tensor:
-        """state (..., state_dim) -> (..., n_agents, state_dim + n_agents): the state with each agent's id."""
-        shape = (*state.shape[:-1], self.num_agents, state.shape[-1])
-        ids = self.agent_ids.expand(*state.shape[:-1], self.num_agents, self.num_agents)
-        return torch.cat((state.unsqueeze(-2).expand(shape), ids), dim=-1)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
@@ -136,28 +131,35 @@ class MappoGroup(nn.Module):
         return actions, dist.log_prob(self.actor.prepare(actions))
 
     @torch.no_grad()
-    def values(self, critic_in: torch.Tensor) -> torch.Tensor:
-        """Normalised values (...) for critic inputs (..., in_dim)."""
-        return self.critic(critic_in)
+    def values(self, state: torch.Tensor) -> torch.Tensor:
+        """Normalised values (..., n_agents) of global states (..., state_dim)."""
+        return self.critic(state)
 
     def update(self, batch: GroupBatch, generator: torch.Generator | None = None) -> UpdateStats:
-        """PPO epochs over the batch in random minibatches; returns the last epoch's means."""
+        """PPO epochs over the batch in random minibatches; returns the means over all of them.
+
+        Each minibatch takes the same share of the actor's samples and of the critic's states.
+        """
         cfg = self.config
         n = batch.obs.shape[0]
+        s = batch.state.shape[0]
         adv = batch.advantages
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         sums = dict.fromkeys(UpdateStats.__dataclass_fields__, 0.0)
         count = 0
         for _ in range(cfg.epochs):
-            order = torch.randperm(n, generator=generator)
-            for chunk in order.chunk(cfg.minibatches):
-                stats = self._minibatch_step(batch, adv, chunk)
+            actor_order = torch.randperm(n, generator=generator).chunk(cfg.minibatches)
+            critic_order = torch.randperm(s, generator=generator).chunk(cfg.minibatches)
+            for actor_idx, critic_idx in zip(actor_order, critic_order, strict=True):
+                stats = self._minibatch_step(batch, adv, actor_idx, critic_idx)
                 for key, value in stats.items():
                     sums[key] += value
                 count += 1
         return UpdateStats(**{key: value / count for key, value in sums.items()})
 
-    def _minibatch_step(self, batch: GroupBatch, adv: torch.Tensor, idx: torch.Tensor) -> dict[str, float]:
+    def _minibatch_step(
+        self, batch: GroupBatch, adv: torch.Tensor, idx: torch.Tensor, state_idx: torch.Tensor
+    ) -> dict[str, float]:
         cfg = self.config
         dist = self.actor(batch.obs[idx])
         logp = dist.log_prob(self.actor.prepare(batch.actions[idx]))
@@ -173,11 +175,11 @@ class MappoGroup(nn.Module):
         grad_actor = nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
         self.actor_opt.step()
 
-        returns = batch.returns[idx]
+        returns = batch.returns[state_idx]
         self.value_norm.update(returns)
         target = self.value_norm.normalize(returns)
-        old = batch.values_norm[idx]
-        new = self.critic(batch.critic_in[idx])
+        old = batch.values_norm[state_idx]
+        new = self.critic(batch.state[state_idx])
         clipped = old + (new - old).clamp(-cfg.value_clip, cfg.value_clip)
         value_loss = torch.max(_huber(target - new, cfg.huber_delta), _huber(target - clipped, cfg.huber_delta)).mean()
 

@@ -64,14 +64,19 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """(global state, one-hot agent id) (..., state_dim + n_agents) -> normalised value (...)."""
+    """Global state (..., state_dim) -> normalised value of every agent of the group (..., n_agents).
 
-    def __init__(self, in_dim: int, hidden: tuple[int, ...]) -> None:
+    The agent's id enters as the choice of output row: V(s, i) = w_i . h(s) + b_i, which is a one-hot id
+    fed to the last linear layer. One forward pass per state serves all the group's agents, so the
+    critic costs per slot what one agent's would, not K times that.
+    """
+
+    def __init__(self, state_dim: int, num_agents: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        self.trunk = mlp(in_dim, hidden)
-        self.out = nn.Linear(hidden[-1], 1)
+        self.trunk = mlp(state_dim, hidden)
+        self.out = nn.Linear(hidden[-1], num_agents)
         nn.init.orthogonal_(self.out.weight, gain=1.0)
         nn.init.zeros_(self.out.bias)
 
-    def forward(self, state_and_id: torch.Tensor) -> torch.Tensor:
-        return self.out(self.trunk(state_and_id)).squeeze(-1)
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.out(self.trunk(state))

@@ -83,23 +83,23 @@ def build_groups(config: TrainConfig, core: MecCore) -> tuple[MappoGroup, MappoG
 
 
 def group_batch(group: MappoGroup, trace: GroupTrace, gamma: float, lam: float) -> GroupBatch:
-    """A trace (T, B, n, ...) -> GAE -> a flat batch for the PPO update."""
+    """A trace (T, B, n, ...) -> GAE -> the flat batch of the PPO update."""
     obs = trace.stacked("obs")  # (T, B, n, d)
     state = trace.stacked("state")  # (T, B, s)
     values_norm = trace.stacked("values_norm")  # (T, B, n)
     rewards = trace.stacked("rewards")
     values = group.value_norm.denormalize(values_norm)
     advantages, returns = gae(rewards, values, gamma, lam)
-    critic_in = group.critic_input(state)  # (T, B, n, s + n)
-    flat = obs.shape[0] * obs.shape[1] * obs.shape[2]
+    samples = obs.shape[0] * obs.shape[1] * obs.shape[2]
+    states = obs.shape[0] * obs.shape[1]
     return GroupBatch(
-        obs=obs.reshape(flat, -1),
-        critic_in=critic_in.reshape(flat, -1),
-        actions=trace.stacked("actions").reshape(flat, -1),
-        logp=trace.stacked("logp").reshape(flat),
-        values_norm=values_norm.reshape(flat),
-        advantages=advantages.reshape(flat),
-        returns=returns.reshape(flat),
+        obs=obs.reshape(samples, -1),
+        actions=trace.stacked("actions").reshape(samples, -1),
+        logp=trace.stacked("logp").reshape(samples),
+        advantages=advantages.reshape(samples),
+        state=state.reshape(states, -1),
+        values_norm=values_norm.reshape(states, -1),
+        returns=returns.reshape(states, -1),
     )
 
 
@@ -146,7 +146,7 @@ class Trainer:
         if config.device is Device.CUDA and not torch.cuda.is_available():
             raise ValueError("device = cuda: no CUDA device is available here (use --device cpu)")
         self.device = torch.device(config.device.value)
-        torch.set_num_threads(config.torch_threads)
+        torch.set_num_threads(config.rollout_threads)
         self.core = MecCore(config.env, num_worlds=config.n_envs)
         seed_everything(config.seed)
         self.ue, self.uav = build_groups(config, self.core)
@@ -250,10 +250,14 @@ class Trainer:
         )
         t1 = time.perf_counter()
         losses: dict[str, float] = {}
-        for name, group, trace in (("ue", self.ue, rollout.ue), ("uav", self.uav, rollout.uav)):
-            batch = group_batch(group, trace, cfg.mappo.gamma, cfg.mappo.gae_lambda)
-            stats = group.update(batch)
-            losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
+        torch.set_num_threads(cfg.update_threads)
+        try:
+            for name, group, trace in (("ue", self.ue, rollout.ue), ("uav", self.uav, rollout.uav)):
+                batch = group_batch(group, trace, cfg.mappo.gamma, cfg.mappo.gae_lambda)
+                stats = group.update(batch)
+                losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
+        finally:
+            torch.set_num_threads(cfg.rollout_threads)
         t2 = time.perf_counter()
         wall = t2 - t0
         timings = {

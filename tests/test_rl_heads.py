@@ -117,7 +117,7 @@ def test_ppo_update_moves_the_policy_towards_positive_advantages():
     obs = torch.randn(512, 4)
     actions, logp = group.act(obs)
     adv = (actions[:, 0] - 0.5) * 10  # reward a high first component
-    batch = GroupBatch(obs, torch.zeros(512, 4), actions, logp, torch.zeros(512), adv, torch.zeros(512))
+    batch = GroupBatch(obs, actions, logp, adv, torch.zeros(512, 3), torch.zeros(512, 1), torch.zeros(512, 1))
     before = group.actor.mode(group.actor(obs))[:, 0].mean().item()
     stats = group.update(batch)
     with torch.no_grad():

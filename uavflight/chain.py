@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from uavflight.energy import RotorcraftPowerParams, propulsion_energy_j
 from uavflight.estimation import PositionEstimator
+from uavflight.fence import FenceMode, fence_command, intended_position
 from uavflight.frames import ned_to_xyz, xyz_to_ned
 from uavflight.ground import GroundStation
 from uavflight.limits import KinematicLimits
@@ -49,6 +50,8 @@ class ChainSlot:
     flown_pos_xyz_m: NDArray[np.float64]
     flown_vel_xyz_mps: NDArray[np.float64]
     slot_start_s: float
+    intended_xy_m: NDArray[np.float64]
+    fenced: NDArray[np.bool_]
     reference: SlotReference
     failsafe_active: NDArray[np.bool_]
 
@@ -141,7 +144,21 @@ class FlightChain:
     # -- one slot --------------------------------------------------------------------------------------
     def step(self, accel_cmd_xy_mps2: NDArray) -> ChainSlot:
         """Fly one slot from commands (n, 2) m/s^2 (checked by the caller)."""
-        ref = self.planner.plan_slot(accel_cmd_xy_mps2)
+        ref_pos, ref_vel, _ = self.planner.state
+        intended = intended_position(ref_pos, ref_vel, accel_cmd_xy_mps2, self.slot_s)
+        command, fenced = accel_cmd_xy_mps2, np.zeros(self.n, dtype=bool)
+        fence = self.config.fence
+        if fence.mode is FenceMode.REGION:
+            command, fenced = fence_command(
+                ref_pos,
+                ref_vel,
+                accel_cmd_xy_mps2,
+                self.slot_s,
+                self.limits.region_size_m,
+                self.limits.accel_max_mps2,
+                fence,
+            )
+        ref = self.planner.plan_slot(command)
         s0 = self._step
         end = s0 + self._slot_steps
         record = self._record
@@ -189,6 +206,8 @@ class FlightChain:
             flown_pos_xyz_m=flown_pos,
             flown_vel_xyz_mps=flown_vel,
             slot_start_s=t0,
+            intended_xy_m=intended,
+            fenced=fenced,
             reference=ref,
             failsafe_active=self.vehicles.dynamics.failsafe_active,
         )
@@ -204,6 +223,8 @@ class FlightChain:
                     self._next_due_us[name] += period
         if due:
             t_us = self.config.start_time_us + since_us
+            if "heartbeat" in due:
+                self.ground.send_heartbeat(t_us)
             self.vehicles.send_telemetry(t_us, due)
             self.ground.receive(t_us)
 
@@ -225,6 +246,7 @@ class FlightChain:
             "setpoints_accepted": v.setpoints_accepted.copy(),
             "setpoints_foreign": v.foreign.copy(),
             "uplink_unsupported": v.unsupported.copy(),
+            "gcs_heartbeats": v.gcs_heartbeats.copy(),
             "uplink_bad_frames": np.array([s.frames_bad for s in vehicle_stats]),
             "uplink_unsigned_rejected": np.array(
                 [s.frames_unsigned_rejected + s.frames_bad_signature for s in vehicle_stats]

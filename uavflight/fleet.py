@@ -34,6 +34,7 @@ from uavflight.chain import ChainSlot, FlightChain
 from uavflight.checks import require_enum, require_int_at_least, require_positive
 from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
 from uavflight.estimation import EstimatorParams
+from uavflight.fence import FenceMode, FenceParams, fence_ideal, intended_position
 from uavflight.frames import GeoHome
 from uavflight.limits import KinematicLimits
 from uavflight.profile import SlotReference
@@ -65,6 +66,7 @@ class FleetConfig:
     telemetry: TelemetryRates = field(default_factory=TelemetryRates)
     vehicle: MultirotorParams = field(default_factory=MultirotorParams)
     wind: WindParams = field(default_factory=WindParams)
+    fence: FenceParams = field(default_factory=FenceParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     home: GeoHome = field(default_factory=GeoHome)
@@ -85,6 +87,7 @@ class FleetConfig:
             ("telemetry", TelemetryRates),
             ("vehicle", MultirotorParams),
             ("wind", WindParams),
+            ("fence", FenceParams),
             ("estimator", EstimatorParams),
             ("battery", BatteryParams),
             ("home", GeoHome),
@@ -105,7 +108,9 @@ class SlotFlight:
     of the slot. tracking_error_max_m: largest horizontal distance between flown and reference positions
     over the slot (0 in IDEAL mode). times_s (T,): the flown samples' times since reset, with
     flown_pos_xyz_m, flown_vel_xyz_mps (B, M, T, 3). reference: the slot's jerk-limited reference (RUCKIG
-    only; its arrays are (B*M, ...), world-major).
+    only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
+    would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
+    what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.fence).
     """
 
     pos_xyz_m: NDArray[np.float64]
@@ -118,6 +123,8 @@ class SlotFlight:
     flown_pos_xyz_m: NDArray[np.float64]
     flown_vel_xyz_mps: NDArray[np.float64]
     slot_start_s: float
+    intended_xy_m: NDArray[np.float64]
+    fenced: NDArray[np.bool_]
     reference: SlotReference | None = None
     failsafe_active: NDArray[np.bool_] | None = None
 
@@ -299,10 +306,14 @@ class Fleet:
     def _step_ideal(self, a: NDArray) -> SlotFlight:
         d, v_max = self.slot_s, self.limits.speed_max_mps
         q0, v0 = self._pos[:, :2], self._vel[:, :2]
-        q1 = q0 + v0 * d + 0.5 * a * d * d
+        intended = intended_position(q0, v0, a, d)
         v1 = v0 + a * d
         speed = np.linalg.norm(v1, axis=-1, keepdims=True)
         v1 = np.where(speed > v_max, v1 * (v_max / np.maximum(speed, 1e-300)), v1)
+        if self.config.fence.mode is FenceMode.REGION:
+            q1, v1, fenced = fence_ideal(intended, v1, self.limits.region_size_m)
+        else:
+            q1, fenced = intended, np.zeros(self.n, dtype=bool)
         energy = propulsion_power_w(np.linalg.norm(v0, axis=-1), self.power) * d
         start_pos, start_vel = self._pos, self._vel
         self._pos = np.column_stack((q1, start_pos[:, 2]))
@@ -320,6 +331,8 @@ class Fleet:
             flown_pos_xyz_m=self._bm(np.stack((start_pos, self._pos), axis=1)),
             flown_vel_xyz_mps=self._bm(np.stack((start_vel, self._vel), axis=1)),
             slot_start_s=t0,
+            intended_xy_m=self._bm(intended),
+            fenced=self._bm(fenced),
         )
 
     def _merge(self, parts: list[ChainSlot]) -> SlotFlight:
@@ -339,6 +352,8 @@ class Fleet:
             flown_pos_xyz_m=self._bm(cat("flown_pos_xyz_m")),
             flown_vel_xyz_mps=self._bm(cat("flown_vel_xyz_mps")),
             slot_start_s=parts[0].slot_start_s,
+            intended_xy_m=self._bm(cat("intended_xy_m")),
+            fenced=self._bm(cat("fenced")),
             reference=SlotReference.concatenate([p.reference for p in parts]),
             failsafe_active=self._bm(cat("failsafe_active")),
         )

@@ -1,10 +1,10 @@
 """The ground side of the fleet's links: setpoints out, telemetry in, position fixes into the filter.
 
 One MAVLink 2 endpoint per UAV link, all as system 255 (the ground station) with distinct signing link
-ids. Setpoints are SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with position, velocity and
-acceleration used (``TYPE_MASK_POS_VEL_ACC``). Received LOCAL_POSITION_NED frames are the position fixes
-the Kalman filter (``uavflight.estimation``) fuses; the rest of the telemetry is counted, and the latest
-BATTERY_STATUS and HEARTBEAT per UAV are kept.
+ids. It sends its own HEARTBEAT (MAV_TYPE_GCS) at the vehicles' heartbeat rate. Setpoints are
+SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with position, velocity and acceleration used
+(``TYPE_MASK_POS_VEL_ACC``). Received LOCAL_POSITION_NED frames are the position fixes the Kalman filter
+(``uavflight.estimation``) fuses; the rest of the telemetry is counted.
 """
 
 from __future__ import annotations
@@ -63,9 +63,15 @@ class GroundStation:
             mav.setpoint_local_ned(sysid, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for sysid in sysids
         ]
         self._local_type = type(mav.local_position_ned(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        self._heartbeat = mav.heartbeat_ground()
         self._fix = np.zeros((n, 3))
         self._fix_mask = np.zeros(n, dtype=bool)
         self.last_fix_time_ms = np.full(n, -1, dtype=np.int64)
+
+    def send_heartbeat(self, time_us: int) -> None:
+        """The ground station's HEARTBEAT (MAV_TYPE_GCS) on every link, as MAVProxy and QGC send it at 1 Hz."""
+        for endpoint in self.endpoints:
+            endpoint.send(self._heartbeat, time_us)
 
     def send_setpoints(self, time_us: int, pos_ned_m: NDArray, vel_ned_mps: NDArray, acc_ned_mps2: NDArray) -> None:
         """One setpoint to each UAV: rows of (N, 3) NED arrays, at time_us (Unix microseconds)."""

@@ -4,8 +4,8 @@ Each of the N vehicles (B worlds x M UAVs) owns one MAVLink 2 endpoint (its sysi
 component id) on its own link. On every poll it parses what arrived, keeps the SET_POSITION_TARGET_LOCAL_NED
 frames addressed to it in MAV_FRAME_LOCAL_NED with the position + velocity + acceleration type mask,
 and counts and ignores everything else (foreign sysids, other frames or masks; malformed bytes are
-counted by the endpoint). The physics and the autopilot are ``MultirotorBatch``; the telemetry it
-sends, at the rates of ``TelemetryRates``:
+counted by the endpoint; the ground station's HEARTBEAT is counted apart). The physics and the autopilot
+are ``MultirotorBatch``; the telemetry it sends, at the rates of ``TelemetryRates``:
 
     HEARTBEAT                   quadrotor, ArduCopter GUIDED, armed
     LOCAL_POSITION_NED          the navigation solution: true position + GNSS-like fix noise, true velocity
@@ -26,8 +26,9 @@ from uavflight import mavlink as mav
 from uavflight.checks import require_nonnegative
 from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
 from uavflight.estimation import PositionFixNoise, draw_position_fix_noise
-from uavflight.frames import GeoHome, ned_to_geodetic
+from uavflight.frames import GeoHome
 from uavflight.mavlink_links import Link
+from uavflight.telemetry import TelemetryEncoder, VehicleState
 from uavflight.vehicle.battery import BatteryParams, BatteryState
 from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
 from uavflight.vehicle.params import MultirotorParams
@@ -83,6 +84,7 @@ class VehicleLinkCounts:
     setpoints_accepted: NDArray[np.int64]
     foreign: NDArray[np.int64]  # addressed to another sysid
     unsupported: NDArray[np.int64]  # other messages, frames or type masks
+    gcs_heartbeats: NDArray[np.int64]  # the ground station's HEARTBEAT
 
 
 class SimulatedMultirotors:
@@ -121,9 +123,10 @@ class SimulatedMultirotors:
         self.boot_time_us = boot_time_us
         self._noise_rng = np.random.default_rng(noise_seed)
         self.battery = BatteryState.fresh(n)
-        self.counts = VehicleLinkCounts(*(np.zeros(n, dtype=np.int64) for _ in range(3)))
+        self.counts = VehicleLinkCounts(*(np.zeros(n, dtype=np.int64) for _ in range(4)))
         self._heartbeat = mav.heartbeat_vehicle()
-        self._msg_cache: dict[str, list] = {}
+        self.telemetry = TelemetryEncoder(self.endpoints, home, boot_time_us)
+        self._power_w = propulsion_power_w(np.zeros(n), power)
         self._setpoint_type = type(mav.setpoint_local_ned(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         self._sp_pos = np.zeros((n, 3))
         self._sp_vel = np.zeros((n, 3))
@@ -144,11 +147,15 @@ class SimulatedMultirotors:
         mask = self._sp_mask
         mask[:] = False
         setpoint_type = self._setpoint_type
+        heartbeat_type = type(self._heartbeat)
         for i, endpoint in enumerate(self.endpoints):
             sysid = self.sysids[i]
             for msg in endpoint.poll(time_us):
                 if type(msg) is not setpoint_type:
-                    self.counts.unsupported[i] += 1
+                    if type(msg) is heartbeat_type:
+                        self.counts.gcs_heartbeats[i] += 1
+                    else:
+                        self.counts.unsupported[i] += 1
                     continue
                 if msg.target_system != sysid:
                     self.counts.foreign[i] += 1
@@ -184,75 +191,26 @@ class SimulatedMultirotors:
         """Encode and send the due streams of every vehicle at time_us (Unix microseconds)."""
         if not due:
             return
-        n = self.num_vehicles
-        boot_ms = (time_us - self.boot_time_us) // 1000
         dyn = self.dynamics
-        endpoints = self.endpoints
-        if "heartbeat" in due:
-            for endpoint in endpoints:
-                endpoint.send(self._heartbeat, time_us)
+        state = VehicleState()
         if "local_position" in due or "global_position" in due:
-            fix = dyn.pos_ned_m + draw_position_fix_noise(self._noise_rng, n, self.fix_noise)
+            # The navigation solution: the true position with GNSS-like fix noise, the true velocity.
+            fix = dyn.pos_ned_m + draw_position_fix_noise(self._noise_rng, self.num_vehicles, self.fix_noise)
             self.last_fix_ned_m = fix
-            vel = dyn.vel_ned_mps
-            fix_rows, vel_rows = fix.tolist(), vel.tolist()
-            if "local_position" in due:
-                cache = self._cache("local_position", lambda: mav.local_position_ned(0, (0, 0, 0), (0, 0, 0)))
-                for i, endpoint in enumerate(endpoints):
-                    msg = mav.local_position_ned(boot_ms, fix_rows[i], vel_rows[i], into=cache[i])
-                    endpoint.send(msg, time_us)
-            if "global_position" in due:
-                lat, lon, alt = ned_to_geodetic(fix, self.home)
-                rel = (-fix[:, 2]).tolist()
-                lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
-                cache = self._cache(
-                    "global_position",
-                    lambda: mav.global_position_int_geodetic(0, 0.0, 0.0, 0.0, 0.0, (0, 0, 0), 0.0),
-                )
-                for i, endpoint in enumerate(endpoints):
-                    msg = mav.global_position_int_geodetic(
-                        boot_ms, lat_l[i], lon_l[i], alt_l[i], rel[i], vel_rows[i], 0.0, into=cache[i]
-                    )
-                    endpoint.send(msg, time_us)
-        if "attitude" in due:
-            att = dyn.attitude_rad.tolist()
-            rates = dyn.body_rates_radps.tolist()
-            cache = self._cache("attitude", lambda: mav.attitude(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-            for i, endpoint in enumerate(endpoints):
-                msg = mav.attitude(boot_ms, *att[i], *rates[i], into=cache[i])
-                endpoint.send(msg, time_us)
+            state.pos_ned_m, state.vel_ned_mps = fix, dyn.vel_ned_mps
+        if "attitude" in due or "global_position" in due:
+            state.attitude_rad, state.body_rates_radps = dyn.attitude_rad, dyn.body_rates_radps
         if "battery" in due:
-            used = self.battery.energy_used_j.tolist()
             volts = self.battery.voltage_v(self.battery_params)
-            power = getattr(self, "_power_w", propulsion_power_w(np.zeros(n), self.power))
-            current = (power / volts).tolist()
-            remaining = self.battery.remaining_frac(self.battery_params).tolist()
-            charge_c = (self.battery.charge_used_mah * 3.6).tolist()
-            volts_l = volts.tolist()
-            for i, endpoint in enumerate(endpoints):
-                msg = mav.battery_status(used[i], volts_l[i], current[i], remaining[i], charge_consumed_c=charge_c[i])
-                endpoint.send(msg, time_us)
+            state.battery_energy_used_j = self.battery.energy_used_j
+            state.battery_voltage_v = volts
+            state.battery_current_a = self._power_w / volts
+            state.battery_remaining_frac = self.battery.remaining_frac(self.battery_params)
+            state.battery_charge_used_c = self.battery.charge_used_mah * 3.6
         if "position_target" in due:
-            pos, vel, acc = dyn.reference_ned()
-            pos_l, vel_l, acc_l = pos.tolist(), vel.tolist(), acc.tolist()
-            cache = self._cache(
-                "position_target", lambda: mav.position_target_local_ned(0, (0, 0, 0), (0, 0, 0), (0, 0, 0))
-            )
-            for i, endpoint in enumerate(endpoints):
-                msg = mav.position_target_local_ned(boot_ms, pos_l[i], vel_l[i], acc_l[i], into=cache[i])
-                endpoint.send(msg, time_us)
+            state.target_pos_ned_m, state.target_vel_ned_mps, state.target_acc_ned_mps2 = dyn.reference_ned()
+        self.telemetry.send(time_us, due, state)
 
     def send_named_values(self, time_us: int, values: dict[str, NDArray]) -> None:
         """NAMED_VALUE_FLOAT per vehicle for each name (at most 10 characters) -> (N,) values."""
-        boot_ms = (time_us - self.boot_time_us) // 1000
-        for name, array in values.items():
-            rows = np.asarray(array, dtype=np.float64).tolist()
-            for i, endpoint in enumerate(self.endpoints):
-                endpoint.send(mav.named_value_float(boot_ms, name, rows[i]), time_us)
-
-    def _cache(self, name: str, make) -> list:
-        cache = self._msg_cache.get(name)
-        if cache is None:
-            cache = [make() for _ in range(self.num_vehicles)]
-            self._msg_cache[name] = cache
-        return cache
+        self.telemetry.send_named_values(time_us, values)

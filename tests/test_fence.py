@@ -1,0 +1,93 @@
+"""The geofence keeps the UAVs in the service region, in both flight modes, and reports what they tried."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uavflight.fence import FenceMode, FenceParams, fence_command, fence_ideal, intended_position
+from uavflight.fleet import Fleet, FleetConfig, FlightMode
+from uavflight.limits import KinematicLimits
+
+LIMITS = KinematicLimits()
+
+
+def test_ideal_fence_by_hand():
+    pos, vel, fenced = fence_ideal(
+        np.array([[1012.5, 500.0], [500.0, -3.0], [10.0, 10.0]]),
+        np.array([[20.0, 1.0], [0.0, -5.0], [-5.0, 0.0]]),
+        1000.0,
+    )
+    assert pos.tolist() == [[1000.0, 500.0], [500.0, 0.0], [10.0, 10.0]]
+    assert vel.tolist() == [[0.0, 1.0], [0.0, 0.0], [-5.0, 0.0]]
+    assert fenced.tolist() == [True, True, False]
+
+
+def test_command_fence_holds_the_target_to_the_stopping_speed():
+    params = FenceParams()
+    # 50 m from the east wall: stop 10 m short at 2.5 m/s^2 -> at most sqrt(2 * 2.5 * 40) = 14.1 m/s east.
+    cmd, fenced = fence_command(
+        np.array([[950.0, 500.0]]), np.array([[12.0, 0.0]]), np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, params
+    )
+    assert fenced[0]
+    assert 12.0 + cmd[0, 0] == pytest.approx(np.sqrt(2 * 2.5 * 40.0))
+    # Far from every wall nothing changes.
+    cmd, fenced = fence_command(
+        np.array([[500.0, 500.0]]), np.array([[12.0, 0.0]]), np.array([[3.0, 4.0]]), 1.0, 1000.0, 5.0, params
+    )
+    assert not fenced[0] and cmd.tolist() == [[3.0, 4.0]]
+    # A command that would have to brake harder than a_max is scaled back to a_max.
+    cmd, fenced = fence_command(
+        np.array([[985.0, 500.0]]), np.array([[20.0, 0.0]]), np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, params
+    )
+    assert fenced[0] and np.linalg.norm(cmd[0]) == pytest.approx(5.0)
+
+
+def test_intended_position_is_the_papers_kinematics():
+    assert intended_position(np.array([[1.0, 2.0]]), np.array([[3.0, 4.0]]), np.array([[2.0, 2.0]]), 2.0).tolist() == [
+        [11.0, 14.0]
+    ]
+
+
+@pytest.mark.parametrize("mode", [FlightMode.IDEAL, FlightMode.RUCKIG])
+def test_full_thrust_at_a_wall_stays_inside_and_is_reported(mode):
+    fleet = Fleet(1, 1, limits=LIMITS, config=FleetConfig(mode=mode))
+    fleet.reset(np.array([[[700.0, 500.0]]]), seed=0)
+    east = np.array([[[5.0, 0.0]]])
+    xs, fenced, intended = [], [], []
+    for _ in range(30):
+        flight = fleet.step(east)
+        xs.append(flight.flown_pos_xyz_m[0, 0, :, 0].max())
+        fenced.append(flight.fenced[0, 0])
+        intended.append(flight.intended_xy_m[0, 0, 0])
+    assert max(xs) <= LIMITS.region_size_m
+    assert any(fenced) and not all(fenced)
+    assert max(intended) > LIMITS.region_size_m  # what the agent asked for: the reward's P_o scores it
+    fleet.close()
+
+
+def test_without_the_fence_the_uav_leaves():
+    config = FleetConfig(mode=FlightMode.IDEAL, fence=FenceParams(mode=FenceMode.NONE))
+    fleet = Fleet(1, 1, limits=LIMITS, config=config)
+    fleet.reset(np.array([[[900.0, 500.0]]]))
+    for _ in range(10):
+        flight = fleet.step(np.array([[[5.0, 0.0]]]))
+    assert flight.pos_xyz_m[0, 0, 0] > 1000.0 and not flight.fenced.any()
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    start=st.tuples(st.floats(20.0, 980.0), st.floats(20.0, 980.0)),
+    headings=st.lists(st.floats(0.0, 2 * np.pi), min_size=25, max_size=25),
+)
+def test_ruckig_reference_never_leaves_the_region(start, headings):
+    fleet = Fleet(1, 1, limits=LIMITS, config=FleetConfig(mode=FlightMode.RUCKIG))
+    fleet.reset(np.array([[start]]), seed=0)
+    dense = np.linspace(0.0, 1.0, 51)
+    for h in headings:
+        flight = fleet.step(5.0 * np.array([[[np.cos(h), np.sin(h)]]]))
+        p, _, _ = flight.reference.sample(dense)
+        assert p.min() >= 0.0 and p.max() <= LIMITS.region_size_m, (p.min(), p.max())
+        assert flight.flown_pos_xyz_m[..., :2].min() > -1.0
+        assert flight.flown_pos_xyz_m[..., :2].max() < LIMITS.region_size_m + 1.0
+    fleet.close()

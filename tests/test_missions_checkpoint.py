@@ -1,0 +1,52 @@
+"""A tiny checkpoint trained by rl.train's command line, exported through the flight chain, validates."""
+
+import json
+
+import pytest
+
+from missions import export, validate
+from rl import train
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    argv = [
+        "--episodes",
+        "2",
+        "--n-envs",
+        "1",
+        "--episode-length",
+        "10",
+        "--ues",
+        "4",
+        "--uavs",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--eval-episodes",
+        "1",
+    ]
+    assert train.main(argv) == 0
+    return out / "checkpoint.pt"
+
+
+def test_export_then_validate_is_ok_for_a_trained_checkpoint(checkpoint, tmp_path, capsys):
+    out = tmp_path / "trained.tlog"
+    assert export.main(["--checkpoint", str(checkpoint), "--slots", "6", "--seed", "0", "--out", str(out)]) == 0
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["policy"] == "checkpoint" and summary["checkpoint"] == str(checkpoint)
+    assert (summary["ues"], summary["uavs"], summary["slots"], summary["flight"]) == (4, 2, 6, "ruckig")
+    assert summary["messages"]["by_type"]["SET_POSITION_TARGET_LOCAL_NED"] == 2 * 6 * 10
+    capsys.readouterr()
+    assert validate.main([str(out), "--limits", str(out.with_suffix(".json"))]) == 0
+    assert "ok:" in capsys.readouterr().out
+
+
+def test_a_checkpoint_refuses_another_number_of_agents(checkpoint, tmp_path, capsys):
+    out = tmp_path / "wrong.tlog"
+    assert export.main(["--checkpoint", str(checkpoint), "--uavs", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--uavs 3: checkpoint" in err and "trained with 2" in err
+    assert not out.exists() and not out.with_suffix(".json").exists()

@@ -1,0 +1,123 @@
+"""Encoding a vehicle's telemetry streams from its state arrays, for N vehicles on N MAVLink endpoints.
+
+One encoder for every source of vehicle state: the simulated multirotors (``vehicle.multirotor``) and the
+paper's kinematics synthesised into a stream (``missions.ideal_stream``) hand it arrays and it sends the
+streams that are due, reusing one message object per vehicle and stream (pymavlink packs at once).
+
+    heartbeat        HEARTBEAT (quadrotor, ArduCopter GUIDED, armed)
+    local_position   LOCAL_POSITION_NED from pos_ned_m, vel_ned_mps
+    global_position  GLOBAL_POSITION_INT, the same position geodetic from the home point
+    attitude         ATTITUDE from attitude_rad (roll, pitch, yaw) and body_rates_radps
+    battery          BATTERY_STATUS from the battery readings
+    position_target  POSITION_TARGET_LOCAL_NED from the setpoint being tracked
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavflight import mavlink as mav
+from uavflight.frames import GeoHome, ned_to_geodetic
+
+#: The streams, in the order they are sent within one telemetry tick.
+STREAMS = ("heartbeat", "local_position", "global_position", "attitude", "battery", "position_target")
+
+
+@dataclass
+class VehicleState:
+    """What the telemetry reports, (N, ...) arrays in NED. Fields a due stream needs must be set."""
+
+    pos_ned_m: NDArray | None = None
+    vel_ned_mps: NDArray | None = None
+    attitude_rad: NDArray | None = None
+    body_rates_radps: NDArray | None = None
+    target_pos_ned_m: NDArray | None = None
+    target_vel_ned_mps: NDArray | None = None
+    target_acc_ned_mps2: NDArray | None = None
+    battery_energy_used_j: NDArray | None = None
+    battery_voltage_v: NDArray | None = None
+    battery_current_a: NDArray | None = None
+    battery_remaining_frac: NDArray | None = None
+    battery_charge_used_c: NDArray | None = None
+
+
+class TelemetryEncoder:
+    """Sends the due telemetry streams of N vehicles on their endpoints."""
+
+    def __init__(self, endpoints: list[mav.MavEndpoint], home: GeoHome, boot_time_us: int) -> None:
+        self.endpoints = endpoints
+        self.home = home
+        self.boot_time_us = boot_time_us
+        self._heartbeat = mav.heartbeat_vehicle()
+        self._cache: dict[str, list] = {}
+
+    def _reused(self, name: str, make: Callable[[], object]) -> list:
+        cache = self._cache.get(name)
+        if cache is None:
+            cache = [make() for _ in self.endpoints]
+            self._cache[name] = cache
+        return cache
+
+    def send(self, time_us: int, due: set[str], state: VehicleState) -> None:
+        """Encode and send the streams in due, at time_us (Unix microseconds)."""
+        unknown = due - set(STREAMS)
+        if unknown:
+            raise ValueError(f"unknown telemetry streams {sorted(unknown)}; known: {STREAMS}")
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        endpoints = self.endpoints
+        if "heartbeat" in due:
+            for endpoint in endpoints:
+                endpoint.send(self._heartbeat, time_us)
+        if "local_position" in due or "global_position" in due:
+            pos_rows, vel_rows = state.pos_ned_m.tolist(), state.vel_ned_mps.tolist()
+            if "local_position" in due:
+                cache = self._reused("local_position", lambda: mav.local_position_ned(0, (0, 0, 0), (0, 0, 0)))
+                for i, endpoint in enumerate(endpoints):
+                    endpoint.send(mav.local_position_ned(boot_ms, pos_rows[i], vel_rows[i], into=cache[i]), time_us)
+            if "global_position" in due:
+                lat, lon, alt = (a.tolist() for a in ned_to_geodetic(state.pos_ned_m, self.home))
+                rel = (-state.pos_ned_m[:, 2]).tolist()
+                cache = self._reused(
+                    "global_position", lambda: mav.global_position_int_geodetic(0, 0.0, 0.0, 0.0, 0.0, (0, 0, 0), 0.0)
+                )
+                yaw = state.attitude_rad[:, 2].tolist() if state.attitude_rad is not None else [0.0] * len(endpoints)
+                for i, endpoint in enumerate(endpoints):
+                    msg = mav.global_position_int_geodetic(
+                        boot_ms, lat[i], lon[i], alt[i], rel[i], vel_rows[i], yaw[i], into=cache[i]
+                    )
+                    endpoint.send(msg, time_us)
+        if "attitude" in due:
+            att, rates = state.attitude_rad.tolist(), state.body_rates_radps.tolist()
+            cache = self._reused("attitude", lambda: mav.attitude(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            for i, endpoint in enumerate(endpoints):
+                endpoint.send(mav.attitude(boot_ms, *att[i], *rates[i], into=cache[i]), time_us)
+        if "battery" in due:
+            used = state.battery_energy_used_j.tolist()
+            volts = state.battery_voltage_v.tolist()
+            current = state.battery_current_a.tolist()
+            remaining = state.battery_remaining_frac.tolist()
+            charge = state.battery_charge_used_c.tolist()
+            for i, endpoint in enumerate(endpoints):
+                msg = mav.battery_status(used[i], volts[i], current[i], remaining[i], charge_consumed_c=charge[i])
+                endpoint.send(msg, time_us)
+        if "position_target" in due:
+            pos = state.target_pos_ned_m.tolist()
+            vel = state.target_vel_ned_mps.tolist()
+            acc = state.target_acc_ned_mps2.tolist()
+            cache = self._reused(
+                "position_target", lambda: mav.position_target_local_ned(0, (0, 0, 0), (0, 0, 0), (0, 0, 0))
+            )
+            for i, endpoint in enumerate(endpoints):
+                endpoint.send(mav.position_target_local_ned(boot_ms, pos[i], vel[i], acc[i], into=cache[i]), time_us)
+
+    def send_named_values(self, time_us: int, values: dict[str, NDArray]) -> None:
+        """NAMED_VALUE_FLOAT per vehicle for each name (at most 10 characters) -> (N,) values."""
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        for name, array in values.items():
+            rows = np.asarray(array, dtype=np.float64).tolist()
+            for i, endpoint in enumerate(self.endpoints):
+                endpoint.send(mav.named_value_float(boot_ms, name, rows[i]), time_us)
