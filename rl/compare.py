@@ -1,0 +1,105 @@
+"""``python -m rl.compare RUN_DIR ... [--last 20] [--baselines] [--json]``: the results table of several runs.
+
+Runs are grouped by (algorithm, flight mode) from their config.json; for each group the table gives, per
+figure, the mean and standard deviation over the group's seeds of each run's mean over its last
+``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
+adds the uniform-random policy and the heuristic of ``mec.inspect``, evaluated on the same scenario and
+flight mode (``--baseline-episodes`` worlds, seeds 0..2). The convergence curves themselves are in each
+run's TensorBoard scalars: ``tensorboard --logdir runs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from mec.core import MecCore
+from rl.baselines import Baseline, controller_for
+from rl.config import TrainConfig
+from rl.rollout import run_episode
+from rl.trainer import CONFIG, EVAL_STREAM, METRICS, derived_seed
+
+FIGURES = ("weighted_energy_j", "ue_energy_j", "uav_energy_j", "deadline_met_wc", "deadline_met_real", "ue_reward")
+
+
+def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfig]:
+    config_path, metrics_path = run / CONFIG, run / METRICS
+    if not config_path.is_file() or not metrics_path.is_file():
+        raise ValueError(f"{run}: not a run folder (needs {CONFIG} and {METRICS})")
+    config = TrainConfig.from_json(config_path.read_text())
+    rows = list(csv.DictReader(metrics_path.open()))
+    if len(rows) < last:
+        raise ValueError(f"{run}: {len(rows)} episodes in {METRICS}, fewer than --last {last}")
+    tail = rows[-last:]
+    figures = {key: float(np.mean([float(r[key]) for r in tail])) for key in FIGURES}
+    return f"{config.algo.value}/{config.env.flight.value}", figures, config
+
+
+def baseline_figures(config: TrainConfig, baseline: Baseline, episodes: int, seeds: int) -> list[dict[str, float]]:
+    env = config.env
+    if config.env.fleet.workers > 1:
+        env = dataclasses.replace(env, fleet=dataclasses.replace(env.fleet, workers=1))
+    out = []
+    for seed in range(seeds):
+        core = MecCore(env, num_worlds=episodes)
+        try:
+            summary = run_episode(core, controller_for(baseline, seed), derived_seed(seed, EVAL_STREAM))
+        finally:
+            core.close()
+        out.append({key: float(np.mean(getattr(summary, key))) for key in FIGURES})
+    return out
+
+
+def table(groups: dict[str, list[dict[str, float]]]) -> str:
+    lines = ["| policy | seeds | " + " | ".join(FIGURES) + " |", "|---|---|" + "---|" * len(FIGURES)]
+    for name, runs in groups.items():
+        cells = []
+        for key in FIGURES:
+            values = np.array([r[key] for r in runs])
+            digits = 3 if abs(values.mean()) < 10 else 0
+            cells.append(f"{values.mean():.{digits}f} ± {values.std():.{digits}f}")
+        lines.append(f"| {name} | {len(runs)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m rl.compare", description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", type=Path, help="run folders of python -m rl.train")
+    p.add_argument("--last", type=int, default=20, help="training episodes averaged at the end of each run")
+    p.add_argument("--baselines", action="store_true", help="add the random policy and the heuristic")
+    p.add_argument("--baseline-episodes", type=int, default=20, help="worlds per baseline evaluation seed")
+    p.add_argument("--json", action="store_true", help="print the groups as JSON instead of a table")
+    args = p.parse_args(argv)
+    if args.last < 1 or args.baseline_episodes < 1:
+        p.error("--last and --baseline-episodes must be >= 1")
+    groups: dict[str, list[dict[str, float]]] = defaultdict(list)
+    configs = []
+    try:
+        for run in args.runs:
+            name, figures, config = run_figures(run, args.last)
+            groups[name].append(figures)
+            configs.append(config)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.baselines:
+        config = configs[0]
+        flight = config.env.flight.value
+        for baseline in Baseline:
+            groups[f"{baseline.value}/{flight}"] = baseline_figures(config, baseline, args.baseline_episodes, 3)
+    if args.json:
+        print(json.dumps(groups))
+    else:
+        print(table(groups))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
