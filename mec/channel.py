@@ -19,6 +19,7 @@ The CSI error is relative (errata): ||dh|| <= eps_rel * ||h_hat||, drawn uniform
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -33,7 +34,7 @@ def _check_xy(name: str, xy_m: NDArray, count: int | None = None) -> NDArray[np.
     if a.ndim != 3 or a.shape[2] != 2 or (count is not None and a.shape[1] != count):
         want = f"(B, {count}, 2)" if count is not None else "(B, N, 2)"
         raise ValueError(f"{name} must have shape {want}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} holds NaN or infinite values")
     return a
 
@@ -44,6 +45,11 @@ def _geometry(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> tupl
     uav = _check_xy("uav_xy_m", uav_xy_m)
     if ue.shape[0] != uav.shape[0]:
         raise ValueError(f"ue_xy_m has {ue.shape[0]} worlds, uav_xy_m has {uav.shape[0]}")
+    return _offsets(ue, uav, params)
+
+
+def _offsets(ue: NDArray, uav: NDArray, params: SystemParams) -> tuple[NDArray, ...]:
+    """_geometry of checked positions."""
     dx = uav[:, None, :, 0] - ue[:, :, None, 0]
     dy = uav[:, None, :, 1] - ue[:, :, None, 1]
     r2 = dx * dx + dy * dy
@@ -67,14 +73,25 @@ def _upa_from_geometry(dx: NDArray, dy: NDArray, r: NDArray, d3: NDArray, params
     ch = params.channel
     sin_elev = params.altitude_m / d3
     below = r == 0.0
-    safe_r = np.where(below, 1.0, r)
-    cos_phi = np.where(below, 1.0, dy / safe_r)
-    sin_phi = np.where(below, 0.0, np.abs(dx) / safe_r)
+    if below.any():
+        safe_r = np.where(below, 1.0, r)
+        cos_phi = np.where(below, 1.0, dy / safe_r)
+        sin_phi = np.where(below, 0.0, np.abs(dx) / safe_r)
+    else:  # the common case, without three selection passes
+        cos_phi = dy / r
+        sin_phi = np.abs(dx) / r
     # 2 pi b f_c / c with b = spacing * lambda and lambda = c / f_c (c the speed of light, errata).
     step = -2.0 * math.pi * ch.antenna_spacing_wavelengths * sin_elev
     along_x = _axis_phasors(step * cos_phi, ch.antennas_x)
     along_y = _axis_phasors(step * sin_phi, ch.antennas_y)
-    return (along_x[..., :, None] * along_y[..., None, :]).reshape(*r.shape, ch.num_antennas)
+    # The Kronecker product along_x (x) along_y. Both start with exactly 1 + 0j, and (1 + 0j) z = z in
+    # complex arithmetic, so the first row and column are copies and only the rest are products (one
+    # per link for a 2 x 2 array instead of four, and no broadcast over axes of length 2).
+    los = np.empty((*r.shape, ch.antennas_x, ch.antennas_y), dtype=np.complex128)
+    los[..., 0, :] = along_y
+    los[..., 1:, 0] = along_x[..., 1:]
+    np.multiply(along_x[..., 1:, None], along_y[..., None, 1:], out=los[..., 1:, 1:])
+    return los.reshape(*r.shape, ch.num_antennas)
 
 
 def upa_response(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> NDArray[np.complex128]:
@@ -89,7 +106,11 @@ def upa_response(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> N
 
 def _gain_from_distance(d3: NDArray, params: SystemParams) -> NDArray[np.float64]:
     # beta0 d^-beta as beta0 exp(-beta log d): the same number, without the slow general power.
-    return params.channel.path_gain_ref * np.exp(-params.channel.path_loss_exponent * np.log(d3))
+    gain = np.log(d3)
+    gain *= -params.channel.path_loss_exponent
+    np.exp(gain, out=gain)
+    gain *= params.channel.path_gain_ref
+    return gain
 
 
 def path_gain(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> NDArray[np.float64]:
@@ -97,17 +118,25 @@ def path_gain(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> NDAr
     return _gain_from_distance(_geometry(ue_xy_m, uav_xy_m, params)[3], params)
 
 
-def draw_fading(
-    rng: np.random.Generator, shape: tuple[int, int, int], params: SystemParams
-) -> NDArray[np.complex128]:
-    """The NLoS part h^N ~ CN(0, I): (*shape, A) complex, shape = (B, K, M), unit variance per entry."""
+def _check_link_shape(shape: tuple[int, int, int]) -> None:
     if len(shape) != 3 or any(
         isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1 for n in shape
     ):
         raise ValueError(f"shape must be three positive integers (B, K, M), got {shape!r}")
-    a = params.channel.num_antennas
-    real_imag = rng.standard_normal((*shape, a, 2))
-    return real_imag.view(np.complex128)[..., 0] * math.sqrt(0.5)
+
+
+def _fading_from_normals(real_imag: NDArray) -> NDArray[np.complex128]:
+    """h^N from standard normals (..., A, 2) (real and imaginary parts side by side): (..., A) complex."""
+    pairs = np.ascontiguousarray(real_imag, dtype=np.float64)
+    return pairs.view(np.complex128)[..., 0] * math.sqrt(0.5)
+
+
+def draw_fading(
+    rng: np.random.Generator, shape: tuple[int, int, int], params: SystemParams
+) -> NDArray[np.complex128]:
+    """The NLoS part h^N ~ CN(0, I): (*shape, A) complex, shape = (B, K, M), unit variance per entry."""
+    _check_link_shape(shape)
+    return _fading_from_normals(rng.standard_normal((*shape, params.channel.num_antennas, 2)))
 
 
 def channel_vectors(
@@ -117,15 +146,38 @@ def channel_vectors(
 
     fading: h^N, (B, K, M, A), from draw_fading; s is the Rician factor.
     """
-    dx, dy, r, d3 = _geometry(ue_xy_m, uav_xy_m, params)
+    geometry = _geometry(ue_xy_m, uav_xy_m, params)
+    want = (*geometry[0].shape, params.channel.num_antennas)
+    if np.shape(fading) != want:
+        raise ValueError(f"fading must have shape {want}, got {np.shape(fading)}")
+    return _channel_from_geometry(geometry, fading, params)
+
+
+def _channel_from_geometry(
+    geometry: tuple[NDArray, ...], fading: NDArray, params: SystemParams, *, fading_is_scratch: bool = False
+) -> NDArray[np.complex128]:
+    """h (B, K, M, A) from _geometry's arrays and h^N; fading_is_scratch: h^N's array may be written to."""
+    dx, dy, r, d3 = geometry
     los = _upa_from_geometry(dx, dy, r, d3, params)
-    if np.shape(fading) != los.shape:
-        raise ValueError(f"fading must have shape {los.shape}, got {np.shape(fading)}")
     s = params.channel.rician_factor
     amplitude = np.sqrt(_gain_from_distance(d3, params))[..., None]
-    los *= amplitude * math.sqrt(s / (s + 1.0))
-    los += (amplitude * math.sqrt(1.0 / (s + 1.0))) * fading
+    # A real factor per link scales the real and imaginary parts alike: done on the float pairs, which
+    # gives the numbers of the complex product and skips its broadcast.
+    los_pairs = _pairs(los)
+    los_pairs *= amplitude * math.sqrt(s / (s + 1.0))
+    nlos_scale = amplitude * math.sqrt(1.0 / (s + 1.0))
+    if fading_is_scratch:
+        fading_pairs = _pairs(fading)
+        fading_pairs *= nlos_scale
+        los += fading
+    else:
+        los += nlos_scale * fading
     return los
+
+
+def _pairs(h: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """A C-contiguous complex (..., A) array as the float view (..., 2A) of its real and imaginary parts."""
+    return h.view(np.float64)
 
 
 def link_norms(h: NDArray[np.complex128]) -> NDArray[np.float64]:
@@ -153,13 +205,71 @@ def draw_csi_error(rng: np.random.Generator, h_hat: NDArray, params: SystemParam
 def _csi_error(rng: np.random.Generator, eps_abs: NDArray[np.float64], a: int) -> NDArray[np.complex128]:
     """Uniform draws in the balls of radii eps_abs (B, K, M) of C^a: (B, K, M, a)."""
     direction = rng.standard_normal((*eps_abs.shape, a, 2))
-    length = np.sqrt(np.einsum("...ac,...ac->...", direction, direction))
+    return _csi_error_from_draws(eps_abs, direction, rng.uniform(size=eps_abs.shape))
+
+
+def _csi_error_from_draws(
+    eps_abs: NDArray[np.float64], direction: NDArray[np.float64], uniforms: NDArray[np.float64]
+) -> NDArray[np.complex128]:
+    """The errors of radii eps_abs (B, K, M) from normals (B, K, M, a, 2) and U[0, 1) draws (B, K, M)."""
+    a = direction.shape[-2]
+    direction = np.ascontiguousarray(direction, dtype=np.float64)
+    length = np.einsum("...ac,...ac->...", direction, direction)
+    np.sqrt(length, out=length)
     # A Gaussian vector is exactly 0 with probability 0; the guard keeps a freak draw from making a NaN.
-    length[length == 0.0] = 1.0
+    if not length.all():
+        length[length == 0.0] = 1.0
     # U^(1/(2A)) as exp(log(U) / (2A)), without the slow general power; U = 1 - uniform[0, 1) lies in
-    # (0, 1], so log(U) never meets 0.
-    radius = eps_abs * np.exp(np.log(1.0 - rng.uniform(size=eps_abs.shape)) / (2 * a))
-    return direction.view(np.complex128)[..., 0] * (radius / length)[..., None]
+    # (0, 1], so log(U) never meets 0. Worked in one array: radius, then radius / length.
+    scale = np.subtract(1.0, uniforms)
+    np.log(scale, out=scale)
+    scale /= 2 * a
+    np.exp(scale, out=scale)
+    scale *= eps_abs
+    scale /= length
+    # The real scale times both parts of each component: the numbers of the complex product.
+    return (direction * scale[..., None, None]).view(np.complex128)[..., 0]
+
+
+@dataclass(frozen=True)
+class ChannelDraws:
+    """The random numbers of one slot's channels, apart from the arithmetic that turns them into channels.
+
+    fading_normals: (B, K, M, A, 2) standard normals, the real and imaginary parts of sqrt(2) h^N;
+    error_normals: (B, K, M, A, 2) standard normals, the CSI errors' directions before normalising;
+    error_uniforms: (B, K, M) in [0, 1), which set the errors' radii. draw_channel_randoms draws them in
+    the order draw_channel_state does, so that channel_state_from_draws gives the same numbers: drawing
+    them ahead (even in another thread) while the last slot is still being evaluated changes nothing.
+    """
+
+    fading_normals: NDArray[np.float64]
+    error_normals: NDArray[np.float64]
+    error_uniforms: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        shape = np.shape(self.error_uniforms)
+        if len(shape) != 3:
+            raise ValueError(f"ChannelDraws.error_uniforms must be (B, K, M), got shape {shape}")
+        for name in ("fading_normals", "error_normals"):
+            got = np.shape(getattr(self, name))
+            if len(got) != 5 or got[:3] != shape or got[4] != 2:
+                raise ValueError(f"ChannelDraws.{name} must be (B, K, M, A, 2) with (B, K, M) = {shape}, got {got}")
+        if np.shape(self.fading_normals) != np.shape(self.error_normals):
+            raise ValueError(
+                f"ChannelDraws.fading_normals {np.shape(self.fading_normals)} and error_normals "
+                f"{np.shape(self.error_normals)} must have one shape"
+            )
+
+
+def draw_channel_randoms(
+    rng: np.random.Generator, shape: tuple[int, int, int], params: SystemParams
+) -> ChannelDraws:
+    """One slot's channel randoms for links of shape (B, K, M): fading, then the errors' directions and radii."""
+    _check_link_shape(shape)
+    a = params.channel.num_antennas
+    fading = rng.standard_normal((*shape, a, 2))
+    direction = rng.standard_normal((*shape, a, 2))
+    return ChannelDraws(fading, direction, rng.uniform(size=shape))
 
 
 @dataclass(frozen=True)
@@ -168,7 +278,8 @@ class ChannelState:
 
     h_hat is the estimated CSI, from the estimated UAV positions; h_true the realised channel (the same
     fading, the true UAV positions, plus the drawn CSI error); eps_abs = eps_rel ||h_hat||, the error
-    radius the robust design plans for.
+    radius the robust design plans for. The arrays are read, never written: the per-UAV layouts below
+    are made from them once, by whoever needs them first (the core's worker thread, for the core).
     """
 
     h_hat: NDArray[np.complex128]
@@ -188,6 +299,26 @@ class ChannelState:
                 f"ChannelState.eps_abs must be (B, K, M) = {shape[:3]}, got {np.shape(self.eps_abs)}"
             )
 
+    @functools.cached_property
+    def h_hat_by_uav(self) -> NDArray[np.complex128]:
+        """h_hat laid out (B, M, A, K), C-contiguous: column k of [b, m] is h_hat_k,m."""
+        return _by_uav(self.h_hat)
+
+    @functools.cached_property
+    def h_hat_norms(self) -> NDArray[np.float64]:
+        """||h_hat|| of every link: (B, K, M)."""
+        return link_norms(self.h_hat)
+
+    @functools.cached_property
+    def eps_by_uav(self) -> NDArray[np.float64]:
+        """eps_abs laid out (B, M, K), C-contiguous: row [b, m] holds every UE's error radius at UAV m."""
+        return np.ascontiguousarray(np.swapaxes(self.eps_abs, 1, 2), dtype=np.float64)
+
+
+def _by_uav(h_hat: NDArray) -> NDArray[np.complex128]:
+    """(B, K, M, A) -> (B, M, A, K), C-contiguous: column k of [b, m] is h_hat_k,m (matmul is 2x faster on it)."""
+    return np.ascontiguousarray(np.moveaxis(h_hat, 1, -1))
+
 
 def draw_channel_state(
     params: SystemParams,
@@ -202,6 +333,30 @@ def draw_channel_state(
     truth, h_true = h_hat + dh exactly; with them apart, the error h_true - h_hat also holds the physical
     difference of the two geometries and may leave the planned ball.
     """
+    ue, est, true = _check_positions(params, ue_xy_m, uav_xy_est_m, uav_xy_true_m)
+    draws = draw_channel_randoms(rng, (ue.shape[0], params.num_ues, params.num_uavs), params)
+    return _channel_state(params, ue, est, true, draws)
+
+
+def channel_state_from_draws(
+    params: SystemParams,
+    ue_xy_m: NDArray,
+    uav_xy_est_m: NDArray,
+    uav_xy_true_m: NDArray,
+    draws: ChannelDraws,
+) -> ChannelState:
+    """draw_channel_state with the randoms already drawn (by draw_channel_randoms): the same channels."""
+    ue, est, true = _check_positions(params, ue_xy_m, uav_xy_est_m, uav_xy_true_m)
+    want = (ue.shape[0], params.num_ues, params.num_uavs, params.channel.num_antennas, 2)
+    if not isinstance(draws, ChannelDraws) or np.shape(draws.fading_normals) != want:
+        got = np.shape(draws.fading_normals) if isinstance(draws, ChannelDraws) else type(draws).__name__
+        raise ValueError(f"draws must be ChannelDraws of (B, K, M, A, 2) = {want}, got {got}")
+    return _channel_state(params, ue, est, true, draws)
+
+
+def _check_positions(
+    params: SystemParams, ue_xy_m: NDArray, uav_xy_est_m: NDArray, uav_xy_true_m: NDArray
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     ue = _check_xy("ue_xy_m", ue_xy_m, params.num_ues)
     est = _check_xy("uav_xy_est_m", uav_xy_est_m, params.num_uavs)
     true = _check_xy("uav_xy_true_m", uav_xy_true_m, params.num_uavs)
@@ -209,12 +364,26 @@ def draw_channel_state(
         raise ValueError(
             f"ue_xy_m, uav_xy_est_m, uav_xy_true_m have {ue.shape[0]}, {est.shape[0]}, {true.shape[0]} worlds"
         )
-    fading = draw_fading(rng, (ue.shape[0], params.num_ues, params.num_uavs), params)
-    h_hat = channel_vectors(ue, est, fading, params)
-    h_physical = h_hat if np.array_equal(est, true) else channel_vectors(ue, true, fading, params)
-    eps_abs = params.channel.csi_error_rel * link_norms(h_hat)
-    h_true = h_physical + _csi_error(rng, eps_abs, params.channel.num_antennas)
-    return ChannelState(h_hat=h_hat, h_true=h_true, eps_abs=eps_abs)
+    return ue, est, true
+
+
+def _channel_state(
+    params: SystemParams, ue: NDArray, est: NDArray, true: NDArray, draws: ChannelDraws
+) -> ChannelState:
+    fading = _fading_from_normals(draws.fading_normals)  # a new array: the last use may write to it
+    if np.array_equal(est, true):
+        h_hat = _channel_from_geometry(_offsets(ue, est, params), fading, params, fading_is_scratch=True)
+        h_physical = h_hat
+    else:
+        h_hat = _channel_from_geometry(_offsets(ue, est, params), fading, params)
+        h_physical = _channel_from_geometry(_offsets(ue, true, params), fading, params, fading_is_scratch=True)
+    norms = link_norms(h_hat)
+    eps_abs = params.channel.csi_error_rel * norms
+    h_true = _csi_error_from_draws(eps_abs, draws.error_normals, draws.error_uniforms)
+    h_true += h_physical  # h_physical + dh, in dh's array
+    state = ChannelState(h_hat=h_hat, h_true=h_true, eps_abs=eps_abs)
+    state.__dict__["h_hat_norms"] = norms  # h_hat_norms' cache (functools.cached_property keeps it there)
+    return state
 
 
 def _check_transmitting(transmitting: NDArray, b: int, k: int) -> NDArray[np.bool_]:
@@ -231,16 +400,17 @@ def _check_channel(name: str, h: NDArray, params: SystemParams) -> NDArray[np.co
     return h
 
 
-def _beamformer_directions(h_hat: NDArray, tx: NDArray, params: SystemParams) -> NDArray[np.complex128]:
-    """Unnormalised beamformers laid out (B, M, A, K): column k of [b, m] is parallel to w_k,m."""
-    h_cols = np.ascontiguousarray(np.moveaxis(h_hat, 1, -1))  # (B, M, A, K); matmul is 2x faster on it
+def _beamformer_directions(h_cols: NDArray, tx: NDArray, params: SystemParams) -> NDArray[np.complex128]:
+    """Unnormalised beamformers laid out (B, M, A, K) from h_hat laid out so (_by_uav): column k of [b, m]
+    is parallel to w_k,m. MRC returns h_cols itself (read it, do not write to it)."""
     if params.channel.beamformer is Beamformer.MRC:
         return h_cols
     ch = params.channel
     # R / sigma^2 keeps the matrix near the identity's scale instead of ~1e-12 W.
     weighted = h_cols * np.sqrt((ch.ue_tx_power_w / ch.noise_power_w) * tx)[:, None, None, :]
-    cov = np.matmul(weighted, np.conj(np.swapaxes(weighted, -1, -2)))
-    cov += np.eye(h_hat.shape[-1])
+    # weighted @ weighted^H with the conjugate made in its own layout: BLAS reads the transpose as is.
+    cov = np.matmul(weighted, np.swapaxes(np.conj(weighted), -1, -2))
+    cov += np.eye(h_cols.shape[2])
     # One batched inversion of each (world, UAV)'s A x A matrix, then a matrix product for the K
     # right-hand sides: for A = 4 it is twice as fast as numpy's solve with K right-hand sides, and
     # I + SNR H H^H is Hermitian positive definite with a condition number ~1e5, far from trouble.
@@ -250,7 +420,7 @@ def _beamformer_directions(h_hat: NDArray, tx: NDArray, params: SystemParams) ->
 def _unit(x: NDArray[np.complex128]) -> NDArray[np.complex128]:
     """x / ||x|| over the last axis; a zero vector is refused (it has no direction)."""
     norm = link_norms(x)
-    if not np.all(norm > 0.0):
+    if not (norm > 0.0).all():
         raise ValueError("h_hat has a zero link (||h_hat|| = 0): no beamformer can point at it")
     return x * (1.0 / norm)[..., None]
 
@@ -266,7 +436,7 @@ def beamformers(h_hat: NDArray, transmitting: NDArray, params: SystemParams) -> 
     """
     h_hat = _check_channel("h_hat", h_hat, params)
     tx = _check_transmitting(transmitting, h_hat.shape[0], h_hat.shape[1])
-    directions = _beamformer_directions(h_hat, tx, params)
+    directions = _beamformer_directions(_by_uav(h_hat), tx, params)
     return _unit(np.ascontiguousarray(np.transpose(directions, (0, 3, 1, 2))))
 
 
@@ -276,7 +446,7 @@ def _check_association(association: NDArray, b: int, k: int, m: int) -> NDArray[
         raise ValueError(
             f"association must be an integer array of shape {(b, k)}, got {assoc.dtype} {assoc.shape}"
         )
-    if np.any(assoc < 0) or np.any(assoc >= m):
+    if assoc.size and (assoc.min() < 0 or assoc.max() >= m):
         raise ValueError(f"association must lie in [0, M = {m})")
     return assoc
 
@@ -289,7 +459,7 @@ def associated_beamformers(
     b, k, m, _ = h_hat.shape
     tx = _check_transmitting(transmitting, b, k)
     assoc = _check_association(association, b, k, m)
-    directions = _beamformer_directions(h_hat, tx, params)  # (B, M, A, K)
+    directions = _beamformer_directions(_by_uav(h_hat), tx, params)  # (B, M, A, K)
     return _unit(directions[np.arange(b)[:, None], assoc, :, np.arange(k)[None, :]])
 
 
@@ -306,21 +476,30 @@ def _sinr(
     link at k's UAV. None for both: no error terms.
     """
     ch = params.channel
-    k = gains.shape[-1]
-    own = gains[..., np.arange(k), np.arange(k)]
+    own = np.diagonal(gains, axis1=-2, axis2=-1)
     if eps_own is None:
         signal_amp, interferer_amp = own, gains
     else:
         signal_amp = np.maximum(own - eps_own, 0.0)
         interferer_amp = gains + eps_other
-    interference = ch.ue_tx_power_w * np.where(others, interferer_amp * interferer_amp, 0.0).sum(axis=-1)
+    # Masked by a product, not a selection: the same terms (a gain is finite and >= 0, so x * 0 = +0).
+    power = interferer_amp * interferer_amp
+    power *= others
+    interference = ch.ue_tx_power_w * power.sum(axis=-1)
     return ch.ue_tx_power_w * signal_amp * signal_amp / (interference + ch.noise_power_w)
 
 
 def _interferers(tx: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """(B, 1, K, K) mask [b, 0, k, i]: i transmits and i != k."""
-    k = tx.shape[1]
-    return tx[:, None, None, :] & ~np.eye(k, dtype=bool)
+    return tx[:, None, None, :] & _off_diagonal(tx.shape[1])
+
+
+@functools.cache
+def _off_diagonal(k: int) -> NDArray[np.bool_]:
+    """(K, K) True off the diagonal, made once and never written to."""
+    mask = ~np.eye(k, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 def _check_w_and_eps(
@@ -331,10 +510,15 @@ def _check_w_and_eps(
         raise ValueError(f"w must have shape {w_shape}, got {w.shape}")
     if eps_abs is None:
         return w, None
+    return w, _check_eps(eps_abs, h.shape[:3])
+
+
+def _check_eps(eps_abs: NDArray, shape: tuple[int, ...]) -> NDArray[np.float64]:
     eps = np.asarray(eps_abs, dtype=np.float64)
-    if eps.shape != h.shape[:3] or np.any(eps < 0) or not np.all(np.isfinite(eps)):
-        raise ValueError(f"eps_abs must be finite, >= 0, of shape {h.shape[:3]}, got shape {eps.shape}")
-    return w, eps
+    # One pass: NaN fails both comparisons, +inf the second.
+    if eps.shape != shape or not ((eps >= 0.0) & (eps < np.inf)).all():
+        raise ValueError(f"eps_abs must be finite, >= 0, of shape {shape}, got shape {eps.shape}")
+    return eps
 
 
 def _full_sinr(
@@ -383,25 +567,75 @@ def associated_sinr(
     w, eps = _check_w_and_eps(w_own, h, eps_abs, (b, k, a))
     tx = _check_transmitting(transmitting, b, k)
     assoc = _check_association(association, b, k, m)
-    worlds = np.arange(b)[:, None]
-    # w_k^H h_i,m_k for all (k, i) of a world as ONE (K x MA) (MA x K) product: row k holds conj(w_k) in
-    # the block of its UAV and zeros elsewhere, and h reshaped (K, MA) holds every UE's channel to every
-    # UAV. B products of 20 x 20 x 20 beat B K products of 20 x 4 x 1 and need no gather of h.
-    placed = np.zeros((b, k, m, a), dtype=np.complex128)
-    placed[worlds, np.arange(k)[None, :], assoc] = np.conj(w)
-    h_flat = np.ascontiguousarray(h).reshape(b, k, m * a)
-    gains = np.abs(np.matmul(placed.reshape(b, k, m * a), np.swapaxes(h_flat, 1, 2)))  # (B, K, K) [k, i]
+    placed = _placed_conjugates(w, assoc, m)
     if eps is None:
         eps_own = eps_other = None
     else:
-        eps_other = np.swapaxes(eps, 1, 2)[worlds, assoc]  # (B, K, K): [b, k, i] = eps_i,m_k
-        eps_own = eps_other[:, np.arange(k), np.arange(k)]
-    return _sinr(gains, eps_own, eps_other, _interferers(tx)[:, 0], params)
+        eps_own, eps_other = _radii_at_association(eps, assoc)
+    return _sinr(_associated_gains(placed, h), eps_own, eps_other, _interferers(tx)[:, 0], params)
+
+
+def associated_sinr_pair(
+    channel: ChannelState, transmitting: NDArray, association: NDArray, params: SystemParams
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(worst-case SINR, realised SINR), each (B, K), of every UE at its associated UAV.
+
+    The beamformers are associated_beamformers(channel.h_hat, transmitting, association); the worst
+    case is associated_sinr on h_hat with eps_abs, the realised one associated_sinr on h_true. The same
+    numbers as those calls, with the checks and the beamformers' layout done once.
+    """
+    h_hat = _check_channel("channel.h_hat", channel.h_hat, params)
+    b, k, m, a = h_hat.shape
+    h_true = np.asarray(channel.h_true)
+    _check_eps(channel.eps_abs, h_hat.shape[:3])
+    tx = _check_transmitting(transmitting, b, k)
+    assoc = _check_association(association, b, k, m)
+    # Flat row of each UE's (world, UAV) in the (B M) per-UAV layouts.
+    own_uav = np.arange(b)[:, None] * m + assoc
+    directions = _beamformer_directions(channel.h_hat_by_uav, tx, params)  # (B, M, A, K)
+    # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
+    picks = (own_uav * (a * k) + np.arange(k))[..., None] + k * np.arange(a)
+    w = _unit(directions.reshape(-1).take(picks))
+    placed = _placed_conjugates(w, assoc, m)
+    others = _interferers(tx)[:, 0]
+    eps_other = channel.eps_by_uav.reshape(b * m, k).take(own_uav.ravel(), axis=0).reshape(b, k, k)
+    eps_own = np.diagonal(eps_other, axis1=1, axis2=2)
+    worst = _sinr(_associated_gains(placed, h_hat), eps_own, eps_other, others, params)
+    realised = _sinr(_associated_gains(placed, h_true), None, None, others, params)
+    return worst, realised
+
+
+def _placed_conjugates(w: NDArray, assoc: NDArray, m: int) -> NDArray[np.complex128]:
+    """(B, K, M A): row k holds conj(w_k) in the block of its UAV and zeros elsewhere."""
+    b, k, a = w.shape
+    placed = np.zeros((b, k, m * a), dtype=np.complex128)
+    # Flat position of element a of row (b, k)'s block m_k.
+    at = ((np.arange(b * k).reshape(b, k) * m + assoc) * a)[..., None] + np.arange(a)
+    placed.reshape(-1)[at] = np.conj(w)
+    return placed
+
+
+def _associated_gains(placed: NDArray, h: NDArray) -> NDArray[np.float64]:
+    """|w_k^H h_i,m_k| (B, K, K) [b, k, i] from _placed_conjugates' rows and h (B, K, M, A).
+
+    All (k, i) of a world as ONE (K x MA) (MA x K) product: h reshaped (K, MA) holds every UE's channel
+    to every UAV. B products of 20 x 20 x 20 beat B K products of 20 x 4 x 1 and need no gather of h.
+    """
+    b, k, m, a = h.shape
+    h_flat = np.ascontiguousarray(h).reshape(b, k, m * a)
+    return np.abs(np.matmul(placed, np.swapaxes(h_flat, 1, 2)))
+
+
+def _radii_at_association(eps: NDArray, assoc: NDArray) -> tuple[NDArray, NDArray]:
+    """(eps_own (B, K): eps_k,m_k; eps_other (B, K, K): [b, k, i] = eps_i,m_k)."""
+    b, k = assoc.shape
+    eps_other = np.swapaxes(eps, 1, 2)[np.arange(b)[:, None], assoc]
+    return eps_other[:, np.arange(k), np.arange(k)], eps_other
 
 
 def rate_bps(sinr: NDArray, params: SystemParams) -> NDArray[np.float64]:
     """Shannon rate B log2(1 + SINR) in bit/s, same shape as sinr (linear, >= 0)."""
     s = np.asarray(sinr, dtype=np.float64)
-    if np.any(s < 0) or np.any(np.isnan(s)):
+    if not (s >= 0).all():  # NaN fails the comparison too
         raise ValueError("sinr must be >= 0 and not NaN (it is a linear power ratio)")
     return params.channel.bandwidth_hz * np.log2(1.0 + s)

@@ -30,17 +30,18 @@ DEADLINE_RTOL = 1e-9
 
 def _nonnegative(name: str, x: NDArray) -> NDArray[np.float64]:
     a = np.asarray(x, dtype=np.float64)
-    if np.any(np.isnan(a)) or np.any(a < 0):
+    if not (a >= 0).all():  # NaN fails the comparison too
         raise ValueError(f"{name} must be >= 0 and not NaN")
     return a
 
 
 def _ratio(num: NDArray[np.float64], den: NDArray[np.float64]) -> NDArray[np.float64]:
     """num / den for num, den >= 0, with 0 / anything = 0 and positive / 0 = +inf, without a warning."""
-    num, den = np.broadcast_arrays(num, den)
+    if num.shape != den.shape:
+        num, den = np.broadcast_arrays(num, den)
     out = np.full(num.shape, np.inf)
     np.divide(num, den, out=out, where=den > 0)
-    out[num == 0] = 0.0
+    np.copyto(out, 0.0, where=num == 0)
     return out
 
 
@@ -53,7 +54,7 @@ def split_bits(size_bits: NDArray, rho: NDArray) -> tuple[NDArray[np.float64], N
     """(local_bits, offload_bits) = ((1 - rho) d, rho d) for sizes d >= 0 and partitions rho in [0, 1]."""
     d = _nonnegative("size_bits", size_bits)
     r = np.asarray(rho, dtype=np.float64)
-    if np.any(np.isnan(r)) or np.any(r < 0) or np.any(r > 1):
+    if not ((r >= 0) & (r <= 1)).all():  # NaN fails both
         raise ValueError("rho must lie in [0, 1]")
     offload = r * d
     return d - offload, offload
@@ -142,14 +143,14 @@ def uav_frequencies_hz(
     m = share.shape[1]
     if split.shape != (b, m, k):
         raise ValueError(f"uav_cpu_split must be (B, M, K) = {(b, m, k)}, got shape {split.shape}")
-    if np.any(assoc < 0) or np.any(assoc >= m):
+    if assoc.size and (assoc.min() < 0 or assoc.max() >= m):
         raise ValueError(f"association must lie in [0, {m})")
-    worlds = np.arange(b)[:, None]
-    weight_own = split[worlds, assoc, np.arange(k)[None, :]]  # (B, K): k's weight at its own UAV
+    own_uav = np.arange(b)[:, None] * m + assoc  # each UE's (world, UAV) row of the (B M) figures
+    weight_own = split.reshape(b * m * k).take(own_uav * k + np.arange(k))  # (B, K): k's weight at its UAV
     served = assoc[:, :, None] == np.arange(m)  # (B, K, M)
     total = np.einsum("bkm,bk->bm", served, weight_own)  # (B, M), sum of the served UEs' weights
-    total_own = total[worlds, assoc]
-    share_own = share[worlds, assoc]
+    total_own = total.reshape(b * m).take(own_uav)
+    share_own = share.reshape(b * m).take(own_uav)
     fraction = np.zeros((b, k))
     np.divide(weight_own, total_own, out=fraction, where=total_own > 0)
     return params.compute.uav_cpu_max_hz * share_own * fraction
@@ -183,14 +184,49 @@ def service_cost(
     complexity_cpb and rate_bps say which basis: (c_wc, R_wc) gives the robust plan, (c_true, R_real)
     what is really spent. complexity_wc_cpb sets the DVFS clock in both, as the UE sets it before it runs.
     """
-    # Checked once here; the arithmetic below is that of the functions above, inlined (this runs every slot).
     local_bits, offload_bits = split_bits(size_bits, rho)
     c = _nonnegative("complexity_cpb", complexity_cpb)
     c_wc = _nonnegative("complexity_wc_cpb", complexity_wc_cpb)
     rate = _nonnegative("rate_bps", rate_bps)
     f_u = _nonnegative("uav_freq_hz", uav_freq_hz)
-    kappa = params.compute.switched_capacitance
     f_k = np.minimum(params.compute.ue_cpu_max_hz, local_bits * c_wc / params.deadline_s)
+    return _cost(local_bits, offload_bits, c, f_k, rate, f_u, params)
+
+
+def planned_and_realised_costs(
+    size_bits: NDArray,
+    rho: NDArray,
+    complexity_true_cpb: NDArray,
+    complexity_wc_cpb: NDArray,
+    rate_wc_bps: NDArray,
+    rate_real_bps: NDArray,
+    uav_freq_hz: NDArray,
+    params: SystemParams,
+) -> tuple[ServiceCost, ServiceCost]:
+    """(service_cost on the worst-case basis (c_wc, R_wc), service_cost on the realised one (c_true,
+    R_real)): the same numbers as the two calls, with the checks, the split and the DVFS clock shared."""
+    local_bits, offload_bits = split_bits(size_bits, rho)
+    c_true = _nonnegative("complexity_true_cpb", complexity_true_cpb)
+    c_wc = _nonnegative("complexity_wc_cpb", complexity_wc_cpb)
+    rate_wc = _nonnegative("rate_wc_bps", rate_wc_bps)
+    rate_real = _nonnegative("rate_real_bps", rate_real_bps)
+    f_u = _nonnegative("uav_freq_hz", uav_freq_hz)
+    f_k = np.minimum(params.compute.ue_cpu_max_hz, local_bits * c_wc / params.deadline_s)
+    planned = _cost(local_bits, offload_bits, c_wc, f_k, rate_wc, f_u, params)
+    return planned, _cost(local_bits, offload_bits, c_true, f_k, rate_real, f_u, params)
+
+
+def _cost(
+    local_bits: NDArray,
+    offload_bits: NDArray,
+    c: NDArray,
+    f_k: NDArray,
+    rate: NDArray,
+    f_u: NDArray,
+    params: SystemParams,
+) -> ServiceCost:
+    # The arithmetic of the functions above, inlined on checked inputs (this runs twice every slot).
+    kappa = params.compute.switched_capacitance
     local_cycles = local_bits * c
     uav_cycles = offload_bits * c
     t_l = _ratio(local_cycles, f_k)

@@ -13,18 +13,27 @@ One slot follows the paper's Algorithm 1:
 
 Episodes truncate after N slots, in every world at once. The PettingZoo environments (mec.env_aec,
 mec.env_parallel) are B = 1 views of this class; the trainer drives it directly with B worlds.
+
+With many worlds a worker thread prepares each slot while the one before it runs (its randoms, its
+channels, the decision-free parts of its observations; see MecCore), which changes no number.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
+import platform
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mec import spaces
-from mec.channel import ChannelState, draw_channel_state
+from mec.channel import ChannelDraws, ChannelState, channel_state_from_draws, draw_channel_randoms
 from mec.episode_stats import EpisodeSummary, EpisodeTotals, SlotInfo, build_slot_info
 from mec.outcome import SlotDecisions, evaluate_slot
 from mec.params import SystemParams
@@ -34,6 +43,8 @@ from mec.tasks import TaskBatch, draw_tasks
 from uavflight.checks import require_int_at_least
 from uavflight.fleet import Fleet, FleetConfig, FlightMode
 from uavflight.tlog import TlogWriter
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,142 @@ class StepResult:
     episode: EpisodeSummary | None
 
 
+#: Standard normals per slot (2 B K M A) from which a worker thread prepares the slot ahead while this
+#: one runs (see MecCore). numpy releases the GIL while it fills arrays and runs its large loops, so the
+#: two threads use two cores; below this size the hand-overs and the threads' contention cost what the
+#: overlap saves (measured on the 2-core development machine: even at B = 24 worlds of 20 UEs and 5
+#: UAVs, 6 % faster at B = 32, twice as fast at B = 256).
+WORKER_THREAD_MIN_NORMALS = 16384
+
+
+#: glibc's mallopt parameters (malloc.h) and the values set by _keep_freed_memory: allocations up to
+#: 32 MiB (glibc's largest mmap threshold) come from the heap, which keeps up to 256 MiB of free memory.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_BYTES, _TRIM_THRESHOLD_BYTES = 32 << 20, 256 << 20
+_malloc_tuned = False
+
+
+def _keep_freed_memory() -> None:
+    """Ask glibc's malloc to keep freed memory for reuse instead of handing it back to the kernel.
+
+    A slot of 256 worlds allocates and frees some 30 MB in arrays of a megabyte or so. Under glibc's
+    adaptive defaults much of it goes back to the kernel at each free and returns as page faults at the
+    next slot: about 1,500 faults a slot, 15 % of a step's time on the 2-core development machine.
+    Fixed thresholds keep it in the heap (the process holds its peak, some 100 MB). Done once per
+    process, on glibc only, and not where MALLOC_TRIM_THRESHOLD_, MALLOC_MMAP_THRESHOLD_ or
+    GLIBC_TUNABLES already choose.
+    """
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    chosen = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "GLIBC_TUNABLES")
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc" or any(v in os.environ for v in chosen):
+        return
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    # The mmap threshold first: setting either turns glibc's adaptation off, so both are set.
+    mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES)
+    mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES)
+
+
+@dataclass(frozen=True)
+class SlotDraws:
+    """Everything random in one slot: its tasks and its channels' randoms, drawn in that order."""
+
+    tasks: TaskBatch
+    channel: ChannelDraws
+
+
+def draw_slot(rng: np.random.Generator, num_worlds: int, params: SystemParams) -> SlotDraws:
+    """One slot's randoms for num_worlds worlds, in the order of the stream (tasks, then channels)."""
+    tasks = draw_tasks(rng, num_worlds, params)
+    return SlotDraws(tasks, draw_channel_randoms(rng, (num_worlds, params.num_ues, params.num_uavs), params))
+
+
+@dataclass(frozen=True)
+class UavStates:
+    """The UAV states of a slot's start, (B, M, 2) each: what the ground knows, and the truth."""
+
+    known_xy_m: NDArray[np.float64]
+    known_vel_xy_mps: NDArray[np.float64]
+    true_xy_m: NDArray[np.float64]
+    true_vel_xy_mps: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SlotStart:
+    """What a slot's start fixes before anyone acts: its channels and the decision-free observations.
+
+    ue_obs (B, K, ue_obs_dim) is the UEs' observation whole; state_base (B, state_dim) and uav_obs_base
+    (B, M, uav_obs_dim) with ue_block_rows (B K, 5 + Z) wait for the decisions (spaces.with_decisions,
+    spaces.with_ue_blocks). None of them is handed out: the core returns copies.
+    """
+
+    channel: ChannelState
+    ue_obs: NDArray[np.float32]
+    state_base: NDArray[np.float32]
+    uav_obs_base: NDArray[np.float32]
+    ue_block_rows: NDArray[np.float32]
+
+
+def prepare_slot(
+    params: SystemParams,
+    slot: int,
+    observations: spaces.EpisodeObservations,
+    ue_xy_m: NDArray,
+    uavs: UavStates,
+    draws: SlotDraws,
+) -> SlotStart:
+    """The slot's channels from its randoms and the UAV positions, and its observations' fixed parts
+    (observations: the episode's builder, for the UEs at ue_xy_m)."""
+    channel = channel_state_from_draws(params, ue_xy_m, uavs.known_xy_m, uavs.true_xy_m, draws.channel)
+    # The per-UAV layouts the slot's evaluation reads, made now (in the worker thread, for the core).
+    channel.h_hat_by_uav  # noqa: B018
+    channel.eps_by_uav  # noqa: B018
+    return SlotStart(
+        channel=channel,
+        ue_obs=observations.ue_observations(uavs.known_xy_m, draws.tasks),
+        state_base=observations.state_base(draws.tasks, uavs.true_xy_m, uavs.true_vel_xy_mps, slot),
+        uav_obs_base=observations.uav_observation_base(uavs.known_xy_m, uavs.known_vel_xy_mps),
+        ue_block_rows=observations.ue_block_rows(draws.tasks),
+    )
+
+
+class _Done(Generic[T]):
+    """A value computed on the spot, read like a Future's (the core without a worker thread)."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: T) -> None:
+        self.value = value
+
+    def result(self) -> T:
+        return self.value
+
+
+def _prepare_after(
+    params: SystemParams,
+    slot: int,
+    observations: spaces.EpisodeObservations,
+    ue_xy_m: NDArray,
+    uavs: UavStates,
+    draws: Future[SlotDraws] | _Done[SlotDraws],
+) -> SlotStart:
+    # Runs after the job that draws `draws` (one worker, first in first out), so this never waits.
+    return prepare_slot(params, slot, observations, ue_xy_m, uavs, draws.result())
+
+
+def _estimate_error_m(pos_est_xyz_m: NDArray, end_xy_m: NDArray) -> NDArray[np.float64]:
+    """(B, M) horizontal distance of the estimate from the truth (np.linalg.norm's numbers, fewer calls)."""
+    dx = pos_est_xyz_m[..., 0] - end_xy_m[..., 0]
+    dy = pos_est_xyz_m[..., 1] - end_xy_m[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
 class NonFiniteActionError(ValueError):
     """An action holds NaN or infinity; the message names the agent."""
 
@@ -86,9 +233,8 @@ def check_and_clip(actions: NDArray, shape: tuple[int, ...], who: str) -> tuple[
     a = np.asarray(actions, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{who} actions must have shape {shape}, got {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        world, agent, comp = np.argwhere(bad)[0]
+    if not np.isfinite(a).all():
+        world, agent, comp = np.argwhere(~np.isfinite(a))[0]
         raise NonFiniteActionError(
             f"{who}_{agent} (world {world}) gave a non-finite action: component {comp} = {a[world, agent, comp]}"
         )
@@ -97,7 +243,15 @@ def check_and_clip(actions: NDArray, shape: tuple[int, ...], who: str) -> tuple[
 
 
 class MecCore:
-    """B worlds of the paper's multi-agent MDP (see the module docstring for the order of a slot)."""
+    """B worlds of the paper's multi-agent MDP (see the module docstring for the order of a slot).
+
+    With enough worlds (WORKER_THREAD_MIN_NORMALS) a worker thread works a slot ahead: while slot n
+    runs it draws slot n + 1's tasks and channel randoms (nothing but the stream decides them), and once
+    slot n is flown it builds slot n + 1's channels and the decision-free parts of its observations
+    while slot n's outcome is evaluated here. One worker takes every draw in the stream's order and
+    nothing else draws from self.rng within an episode, so the numbers are those of doing it all in
+    line (as the core does below that size).
+    """
 
     def __init__(
         self, config: EnvConfig | None = None, num_worlds: int = 1, *, recorder: TlogWriter | None = None
@@ -120,51 +274,101 @@ class MecCore:
         self._totals = EpisodeTotals(p, num_worlds)
         self.phase = Phase.DONE
         self.slot = 0
+        normals = 2 * num_worlds * p.num_ues * p.num_uavs * p.channel.num_antennas
+        self._pool = None
+        if normals >= WORKER_THREAD_MIN_NORMALS:
+            self._pool = ThreadPoolExecutor(1, "mec-core")
+            _keep_freed_memory()
+        self._draws: Future[SlotDraws] | _Done[SlotDraws] | None = None  # the next slot's, drawn ahead
+        self._start: Future[SlotStart] | _Done[SlotStart] | None = None  # this slot's
+        # IDEAL flight is computed in begin_step itself: finishing it at once loses no overlap with the
+        # fleet and lets the next slot be prepared while this slot's outcome is evaluated.
+        self._flight_done_at_begin = self.config.fleet.mode is FlightMode.IDEAL
 
     # -- episode ---------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Start an episode: draw UEs, UAV starts, the first tasks and channel. Same seed, same episode."""
+        self._settle()
         mec_seed, fleet_seed = np.random.SeedSequence(seed).spawn(2)
         self.rng = np.random.default_rng(mec_seed)
         b, k = self.num_worlds, self.params.num_ues
         self.ue_xy_m, uav_xy_m = draw_positions(self.rng, b, self.params)
+        self._observations = spaces.EpisodeObservations(self.params, self.ue_xy_m)
         self.fleet.reset(uav_xy_m, seed=fleet_seed)
         self.slot = 0
         self.association = np.full((b, k), -1, dtype=np.int64)
         self.rho = np.zeros((b, k))
         self._ue_clipped = np.zeros((b, k), dtype=np.int64)
         self._totals.reset()
+        self._draws = self._run(draw_slot, self.rng, b, self.params)
+        self._prepare(0, self._draws)
         self._begin_slot()
 
+    @property
+    def channel(self) -> ChannelState:
+        """This slot's channels (estimated, realised, the error radii); waits for the worker's build."""
+        if self._start is None:
+            raise RuntimeError("no episode yet: call reset() first")
+        return self._start.result().channel
+
+    def _run(self, fn: Callable[..., T], *args: object) -> Future[T] | _Done[T]:
+        """fn(*args) in the worker thread (in order with the earlier jobs), or now without one."""
+        if self._pool is None:
+            return _Done(fn(*args))
+        return self._pool.submit(fn, *args)
+
+    def _prepare(self, slot: int, draws: Future[SlotDraws] | _Done[SlotDraws]) -> None:
+        """Start preparing slot `slot`, which begins at the fleet's current state, from its randoms."""
+        f = self.fleet
+        uavs = UavStates(f.known_xy_m(), f.known_vel_xy_mps(), f.true_xy_m(), f.true_vel_xy_mps())
+        self._start = self._run(_prepare_after, self.params, slot, self._observations, self.ue_xy_m, uavs, draws)
+
     def _begin_slot(self) -> None:
-        self.tasks: TaskBatch = draw_tasks(self.rng, self.num_worlds, self.params)
-        known = self.fleet.known_xy_m()
-        true = self.fleet.true_xy_m()
-        self.channel: ChannelState = draw_channel_state(self.params, self.ue_xy_m, known, true, self.rng)
+        """Slot self.slot: its tasks now; the next slot's randoms are drawn ahead while it runs."""
+        assert self._draws is not None
+        self.tasks: TaskBatch = self._draws.result().tasks
+        more = self.slot + 1 < self.params.scenario.num_slots
+        self._draws = self._run(draw_slot, self.rng, self.num_worlds, self.params) if more else None
         self.phase = Phase.UES
+
+    def _settle(self) -> None:
+        """Wait for the worker's jobs (their results, or errors, belong to the episode being left)."""
+        wait([j for j in (self._draws, self._start) if isinstance(j, Future)])
 
     # -- observations ----------------------------------------------------------------------------------
     def ue_observations(self) -> NDArray[np.float32]:
         """(B, K, ue_obs_dim)."""
-        return spaces.ue_observations(self.params, self.ue_xy_m, self.fleet.known_xy_m(), self.tasks)
+        if self.phase is Phase.DONE:
+            return spaces.ue_observations(self.params, self.ue_xy_m, self.fleet.known_xy_m(), self.tasks)
+        return self._slot_start().ue_obs.copy()
 
     def uav_observations(self) -> NDArray[np.float32]:
         """(B, M, uav_obs_dim): with this slot's UE decisions once act_ues ran, else the previous slot's."""
-        blocks = spaces.ue_blocks(self.params, self.ue_xy_m, self.tasks, self.association, self.rho)
-        return spaces.uav_observations(self.params, self.fleet.known_xy_m(), self.fleet.known_vel_xy_mps(), blocks)
+        p = self.params
+        if self.phase is Phase.DONE:
+            blocks = spaces.ue_blocks(p, self.ue_xy_m, self.tasks, self.association, self.rho)
+            return spaces.uav_observations(p, self.fleet.known_xy_m(), self.fleet.known_vel_xy_mps(), blocks)
+        start = self._slot_start()
+        return spaces.with_ue_blocks(p, start.uav_obs_base, start.ue_block_rows, self.association, self.rho)
 
     def state(self) -> NDArray[np.float32]:
         """(B, state_dim): the global state for the centralised critics (true UAV states)."""
-        return spaces.global_state(
-            self.params,
-            self.ue_xy_m,
-            self.tasks,
-            self.association,
-            self.rho,
-            self.fleet.true_xy_m(),
-            self.fleet.true_vel_xy_mps(),
-            self.slot,
-        )
+        if self.phase is Phase.DONE:
+            return spaces.global_state(
+                self.params,
+                self.ue_xy_m,
+                self.tasks,
+                self.association,
+                self.rho,
+                self.fleet.true_xy_m(),
+                self.fleet.true_vel_xy_mps(),
+                self.slot,
+            )
+        return spaces.with_decisions(self.params, self._slot_start().state_base, self.association, self.rho)
+
+    def _slot_start(self) -> SlotStart:
+        assert self._start is not None
+        return self._start.result()
 
     # -- actions ---------------------------------------------------------------------------------------
     def act_ues(self, actions: NDArray) -> None:
@@ -183,15 +387,27 @@ class MecCore:
         clipped, uav_clipped = check_and_clip(actions, (b, m, self.layout.uav_action_dim), "uav")
         accel_xy, share, split = spaces.uav_actions_to_commands(p, clipped)
         decisions = SlotDecisions(self.association, self.rho, share, split)
+        channel = self.channel
+        next_draws = self._draws  # None in the episode's last slot
         # The fleet flies (in worker processes, when it has them) while the slot's MEC outcome, which
         # depends only on the positions at the slot's start, is computed here.
         self.fleet.begin_step(accel_xy)
+        flight = None
         try:
-            outcome = evaluate_slot(p, self.ue_xy_m, self.channel, self.tasks, decisions)
+            if self._flight_done_at_begin:
+                flight = self.fleet.finish_step()
+                if next_draws is not None:
+                    self._prepare(self.slot + 1, next_draws)
+            outcome = evaluate_slot(p, self.ue_xy_m, channel, self.tasks, decisions)
         finally:
-            flight = self.fleet.finish_step()
+            if flight is None:
+                flight = self.fleet.finish_step()
+        if next_draws is not None and not self._flight_done_at_begin:
+            self._prepare(self.slot + 1, next_draws)
         end_xy = flight.pos_xyz_m[..., :2]
-        terms = compute_rewards(p, outcome, decisions, self.ue_xy_m, end_xy, flight.energy_fly_j)
+        terms = compute_rewards(
+            p, outcome, decisions, self.ue_xy_m, end_xy, flight.energy_fly_j, intended_xy_m=flight.intended_xy_m
+        )
         info = build_slot_info(
             p,
             outcome,
@@ -200,10 +416,11 @@ class MecCore:
             self.rho,
             flight.energy_fly_j,
             flight.tracking_error_max_m,
-            np.linalg.norm(flight.pos_est_xyz_m[..., :2] - end_xy, axis=-1),
+            _estimate_error_m(flight.pos_est_xyz_m, end_xy),
             end_xy,
             self._ue_clipped,
             uav_clipped,
+            flight.fenced,
         )
         self._totals.add(info)
         self.last_flight = flight
@@ -217,7 +434,11 @@ class MecCore:
         return StepResult(terms.ue_reward, terms.uav_reward, truncated, info, episode)
 
     def close(self) -> None:
-        """Stop the fleet's worker processes, if it has any."""
+        """Stop the fleet's worker processes, if it has any, and the core's worker thread."""
+        self._settle()
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
         self.fleet.close()
 
     def _require(self, phase: Phase) -> None:

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from mec.outcome import SlotOutcome
 from mec.params import SystemParams
-from mec.rewards import RewardTerms
+from mec.rewards import RewardTerms, pair_distances_m
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,7 @@ class SlotInfo:
     uav_estimate_error_m: NDArray  # ||estimated - true|| horizontal at the slot's end (0 in ideal mode)
     uav_collision: NDArray  # some other UAV closer than d_min at the slot's end
     uav_region_exit: NDArray  # outside [0, X]^2 at the slot's end
+    uav_fenced: NDArray  # the geofence changed the UAV's command or stopped it at a wall
     uav_actions_clipped: NDArray
     uav_energy_term_j: NDArray
     uav_centroid_penalty: NDArray
@@ -76,20 +77,20 @@ def build_slot_info(
     uav_xy_end_m: NDArray,
     ue_clipped: NDArray,
     uav_clipped: NDArray,
+    fenced: NDArray,
 ) -> SlotInfo:
     b = association.shape[0]
-    worlds = np.arange(b)[:, None]
     d_min = params.flight.separation_min_m
     m = uav_xy_end_m.shape[1]
-    diff = uav_xy_end_m[:, :, None, :] - uav_xy_end_m[:, None, :, :]
-    dist = np.sqrt(np.einsum("bijc,bijc->bij", diff, diff)) + np.where(np.eye(m, dtype=bool), np.inf, 0.0)
+    dist = pair_distances_m(uav_xy_end_m)
+    dist[:, np.arange(m), np.arange(m)] = np.inf  # nobody is too close to itself
     x = params.region_size_m
-    outside = np.any((uav_xy_end_m < 0.0) | (uav_xy_end_m > x), axis=-1)
+    outside = ((uav_xy_end_m < 0.0) | (uav_xy_end_m > x)).any(axis=-1)
     return SlotInfo(
         ue_energy_local_j=outcome.energy_local_j,
         ue_energy_offload_j=outcome.energy_offload_j,
         ue_energy_uav_compute_j=outcome.energy_uav_compute_ue_j,
-        ue_energy_uav_fly_j=energy_fly_j[worlds, association],
+        ue_energy_uav_fly_j=np.take_along_axis(np.asarray(energy_fly_j), association, axis=1),
         ue_delay_wc_s=outcome.delay_wc_s,
         ue_delay_real_s=outcome.delay_real_s,
         ue_deadline_met_wc=outcome.deadline_met_wc,
@@ -111,6 +112,7 @@ def build_slot_info(
         uav_estimate_error_m=estimate_error_m,
         uav_collision=(dist < d_min).any(axis=-1) if m > 1 else np.zeros((b, m), dtype=bool),
         uav_region_exit=outside,
+        uav_fenced=np.asarray(fenced, dtype=bool),
         uav_actions_clipped=uav_clipped,
         uav_energy_term_j=terms.uav_energy_term,
         uav_centroid_penalty=terms.uav_centroid_penalty,
@@ -135,6 +137,7 @@ SUMMARY_KEYS = (
     "deadline_met_real",
     "collisions",
     "region_exits",
+    "fence_interventions",
     "ue_reward",
     "uav_reward",
     "csi_error_exceeded",
@@ -150,7 +153,8 @@ class EpisodeSummary:
     weighted_energy_j: the objective E_total = sum over slots of E_l + E_o + omega (E_u + E_fly).
     ue_energy_j = E_l + E_o, uav_energy_j = E_u + E_fly (unweighted), and the four terms apart.
     deadline_met_*: shares of UE-slots. collisions: UAV pairs closer than d_min, counted per slot.
-    region_exits: UAV-slots ending outside the region. ue_reward, uav_reward: mean per agent per slot.
+    region_exits: UAV-slots ending outside the region. fence_interventions: UAV-slots in which the
+    geofence acted (uavflight.fence). ue_reward, uav_reward: mean per agent per slot.
     csi_error_exceeded: share of UE-slots whose realised CSI error exceeded epsilon.
     tracking_error_max_m: worst flown-vs-reference error of the episode. actions_clipped: components.
     """
@@ -166,6 +170,7 @@ class EpisodeSummary:
     deadline_met_real: NDArray
     collisions: NDArray
     region_exits: NDArray
+    fence_interventions: NDArray
     ue_reward: NDArray
     uav_reward: NDArray
     csi_error_exceeded: NDArray
@@ -218,6 +223,7 @@ class EpisodeTotals:
         # A close pair shows in both UAVs' flags; count pairs, not flags.
         s["collisions"] += info.close_pairs
         s["region_exits"] += info.uav_region_exit.sum(axis=1)
+        s["fence_interventions"] += info.uav_fenced.sum(axis=1)
         s["ue_reward"] += info.ue_reward.sum(axis=1)
         s["uav_reward"] += info.uav_reward.sum(axis=1)
         s["csi_error_exceeded"] += info.ue_csi_error_exceeded.sum(axis=1)

@@ -18,8 +18,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.channel import ChannelState, associated_beamformers, associated_sinr, link_norms, rate_bps
-from mec.computing import meets_deadline, service_cost, uav_frequencies_hz
+from mec.channel import (
+    ChannelState,
+    associated_beamformers,
+    associated_sinr,
+    associated_sinr_pair,
+    link_norms,
+    rate_bps,
+)
+from mec.computing import meets_deadline, planned_and_realised_costs, uav_frequencies_hz
 from mec.params import SystemParams
 from mec.tasks import TaskBatch
 
@@ -50,7 +57,7 @@ class SlotDecisions:
         if share.ndim != 2 or share.shape[0] != b:
             raise ValueError(f"SlotDecisions.uav_cpu_share must be (B = {b}, M), got shape {share.shape}")
         m = share.shape[1]
-        if np.any(assoc < 0) or np.any(assoc >= m):
+        if assoc.size and (assoc.min() < 0 or assoc.max() >= m):
             raise ValueError(
                 f"SlotDecisions.association must lie in [0, M = {m}), got values in "
                 f"[{int(assoc.min())}, {int(assoc.max())}]"
@@ -58,17 +65,14 @@ class SlotDecisions:
         for name, shape, high in (
             ("rho", (b, k), 1.0),
             ("uav_cpu_share", (b, m), 1.0),
-            ("uav_cpu_split", (b, m, k), None),
+            ("uav_cpu_split", (b, m, k), np.inf),
         ):
             value = np.asarray(getattr(self, name))
             if value.shape != shape:
                 raise ValueError(f"SlotDecisions.{name} must have shape {shape}, got {value.shape}")
-            if (
-                not np.all(np.isfinite(value))
-                or np.any(value < 0)
-                or (high is not None and np.any(value > high))
-            ):
-                where = "[0, 1]" if high is not None else "[0, inf)"
+            inside = (value >= 0) & (value <= high) if high < np.inf else (value >= 0) & (value < np.inf)
+            if not inside.all():  # NaN fails every comparison
+                where = "[0, 1]" if high < np.inf else "[0, inf)"
                 raise ValueError(f"SlotDecisions.{name} must be finite and lie in {where}")
 
 
@@ -109,9 +113,12 @@ class SlotOutcome:
 
 
 def _at_association(per_uav: NDArray, association: NDArray) -> NDArray:
-    """(B, K, M, ...) -> (B, K, ...): each UE's entry at its associated UAV."""
-    b, k = association.shape
-    return per_uav[np.arange(b)[:, None], np.arange(k)[None, :], association]
+    """(B, K, M, ...) -> (B, K, ...): each UE's entry at its associated UAV (a new array)."""
+    b, k, m = per_uav.shape[:3]
+    # One flat index into the (B K M) rows: a take along one axis, cheaper than three index arrays.
+    rows = (np.arange(b * k).reshape(b, k) * m + association).ravel()
+    flat = np.asarray(per_uav).reshape(b * k * m, *per_uav.shape[3:])
+    return flat.take(rows, axis=0).reshape(b, k, *per_uav.shape[3:])
 
 
 def _check_shapes(
@@ -164,22 +171,21 @@ def evaluate_slot(
     rho = np.asarray(decisions.rho, dtype=np.float64)
     transmitting = rho > 0.0
 
-    w_own = associated_beamformers(channel.h_hat, transmitting, assoc, params)
-    sinr_wc = associated_sinr(w_own, channel.h_hat, assoc, transmitting, params, eps_abs=channel.eps_abs)
-    sinr_real = associated_sinr(w_own, channel.h_true, assoc, transmitting, params)
+    sinr_wc, sinr_real = associated_sinr_pair(channel, transmitting, assoc, params)
     rate_wc = rate_bps(sinr_wc, params)
     rate_real = rate_bps(sinr_real, params)
 
     f_u = uav_frequencies_hz(assoc, decisions.uav_cpu_share, decisions.uav_cpu_split, params)
-    c_wc = tasks.complexity_wc_cpb
-    wc = service_cost(tasks.size_bits, rho, c_wc, c_wc, rate_wc, f_u, params)
-    real = service_cost(tasks.size_bits, rho, tasks.complexity_true_cpb, c_wc, rate_real, f_u, params)
+    wc, real = planned_and_realised_costs(
+        tasks.size_bits, rho, tasks.complexity_true_cpb, tasks.complexity_wc_cpb, rate_wc, rate_real, f_u, params
+    )
 
-    h_hat_own = _at_association(channel.h_hat, assoc)
-    err_own = _at_association(channel.h_true, assoc) - h_hat_own
-    csi_rel_error = link_norms(err_own) / link_norms(h_hat_own)
-
+    err_own = _at_association(channel.h_true, assoc)
+    err_own -= _at_association(channel.h_hat, assoc)
+    csi_rel_error = link_norms(err_own) / _at_association(channel.h_hat_norms, assoc)
+    b = assoc.shape[0]
     served = (assoc[:, :, None] == np.arange(m)).astype(np.float64)  # (B, K, M)
+    num_served = np.bincount((np.arange(b)[:, None] * m + assoc).ravel(), minlength=b * m).reshape(b, m)
     return SlotOutcome(
         transmitting=transmitting,
         sinr_wc=sinr_wc,
@@ -201,5 +207,5 @@ def evaluate_slot(
         csi_rel_error=csi_rel_error,
         energy_uav_compute_j=np.einsum("bk,bkm->bm", real.uav_compute_energy_j, served),
         energy_uav_compute_wc_j=np.einsum("bk,bkm->bm", wc.uav_compute_energy_j, served),
-        num_served=served.sum(axis=1).astype(np.int64),
+        num_served=num_served.astype(np.int64, copy=False),
     )

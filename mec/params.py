@@ -184,8 +184,11 @@ class RewardParams:
     energy_weight: float = 0.01  # omega, in E_total and the UE reward
     uav_energy_weight: float = 0.01  # varpi, in the UAV reward
     centroid_threshold_m: float = 100.0  # d_th, MODEL.md fill-in
-    uav_energy_coef: float = 1.0  # kappa_1, MODEL.md fill-in
-    uav_distance_coef: float = 1.0  # kappa_2, MODEL.md fill-in
+    # kappa_1, kappa_2: MODEL.md's fill-in is 1 and 1; measured (README, "Model decisions"), a
+    # uniform-random policy's UAV reward then falls below the paper's reward clip of -5 in 86 % of
+    # UAV-slots, so the UAV policy starts with almost no gradient. 0.5 each keeps it inside the clip.
+    uav_energy_coef: float = 0.5
+    uav_distance_coef: float = 0.5
     penalty_shape: PenaltyShape = PenaltyShape.HINGE
     collision_combine: CollisionCombine = CollisionCombine.PRODUCT
 

@@ -22,6 +22,7 @@ of a truncated episode is not a function of the state.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,15 +74,79 @@ def ue_observations(
     params: SystemParams, ue_xy_m: NDArray, uav_xy_known_m: NDArray, tasks: TaskBatch
 ) -> NDArray[np.float32]:
     """(B, K, ue_obs_dim). uav_xy_known_m: the UAV positions the UEs are told (estimated in flight modes)."""
-    b, k = tasks.size_bits.shape
-    m = uav_xy_known_m.shape[1]
-    x = params.region_size_m
-    z = params.tasks.num_types
-    ids = np.broadcast_to(np.eye(k, dtype=np.float32), (b, k, k))
-    uavs = np.broadcast_to((uav_xy_known_m / x).reshape(b, 1, 2 * m), (b, k, 2 * m))
-    size = (tasks.size_bits / params.tasks.size_max_bits)[..., None]
-    types = np.eye(z, dtype=np.float32)[tasks.type_idx]
-    return np.concatenate((ids, uavs, size, types, ue_xy_m / x), axis=-1, dtype=np.float32)
+    return EpisodeObservations(params, ue_xy_m).ue_observations(uav_xy_known_m, tasks)
+
+
+class EpisodeObservations:
+    """The observations of one episode's worlds, built fast: what an episode never changes (the ids, the
+    UE positions) is laid out once here, and each call writes the slot's parts over a copy of it.
+
+    ue_xy_m: (B, K, 2) metres. Each part is rounded from float64 to float32 once, as a concatenation of
+    the parts would, so the arrays are those of the layouts in the module docstring.
+    """
+
+    def __init__(self, params: SystemParams, ue_xy_m: NDArray) -> None:
+        self.params = params
+        b, k, _ = np.shape(ue_xy_m)
+        m, z = params.num_uavs, params.tasks.num_types
+        self._b, self._k, self._m, self._z = b, k, m, z
+        ue_scaled = np.asarray(ue_xy_m) / params.region_size_m
+        lay = Layout(k, m, z)
+        self._ue = np.zeros((b, k, lay.ue_obs_dim), dtype=np.float32)
+        self._ue[..., :k] = _identity(k)
+        self._ue[..., -2:] = ue_scaled
+        self._state = np.zeros((b, lay.state_dim), dtype=np.float32)
+        self._state[:, : 2 * k] = ue_scaled.reshape(b, 2 * k)
+        self._uav = np.zeros((b, m, lay.uav_obs_dim), dtype=np.float32)
+        self._uav[..., :m] = _identity(m)
+        self._rows = np.zeros((b * k, 5 + z), dtype=np.float32)
+        self._rows[:, 0] = 1.0
+        self._rows[:, 1:3] = ue_scaled.reshape(b * k, 2)
+
+    def ue_observations(self, uav_xy_known_m: NDArray, tasks: TaskBatch) -> NDArray[np.float32]:
+        """(B, K, ue_obs_dim): ue_observations of this episode's UEs."""
+        b, k, m, z = self._b, self._k, self._m, self._z
+        p = self.params
+        out = self._ue.copy()
+        out[..., k : k + 2 * m] = (uav_xy_known_m / p.region_size_m).reshape(b, 1, 2 * m)
+        out[..., k + 2 * m] = tasks.size_bits / p.tasks.size_max_bits
+        out[..., k + 2 * m + 1 : k + 2 * m + 1 + z] = _identity(z).take(tasks.type_idx, axis=0)
+        return out
+
+    def state_base(
+        self, tasks: TaskBatch, uav_xy_m: NDArray, uav_vel_mps: NDArray, slot: int
+    ) -> NDArray[np.float32]:
+        """(B, state_dim): global_state_base of this episode's UEs."""
+        b, k, m, z = self._b, self._k, self._m, self._z
+        p = self.params
+        out = self._state.copy()
+        out[:, 2 * k : 3 * k] = tasks.size_bits / p.tasks.size_max_bits
+        out[:, 3 * k : k * (3 + z)] = _identity(z).take(tasks.type_idx, axis=0).reshape(b, -1)
+        uav_at = k * (4 + z + m)
+        out[:, uav_at : uav_at + 2 * m] = (uav_xy_m / p.region_size_m).reshape(b, -1)
+        out[:, uav_at + 2 * m : uav_at + 4 * m] = (uav_vel_mps / p.flight.speed_max_mps).reshape(b, -1)
+        out[:, -1] = slot / p.scenario.num_slots
+        return out
+
+    def uav_observation_base(self, uav_xy_known_m: NDArray, uav_vel_known_mps: NDArray) -> NDArray[np.float32]:
+        """(B, M, uav_obs_dim): uav_observation_base (every UE block zero)."""
+        b, m = self._b, self._m
+        p = self.params
+        own = uav_xy_known_m / p.region_size_m
+        out = self._uav.copy()
+        out[..., m : m + 2] = own
+        out[..., m + 2 : m + 4] = uav_vel_known_mps / p.flight.speed_max_mps
+        # Others by increasing index: drop the diagonal of the (M, M) pair grid.
+        out[..., m + 4 : 3 * m + 2] = own[:, _others_index(m)].reshape(b, m, 2 * (m - 1))
+        return out
+
+    def ue_block_rows(self, tasks: TaskBatch) -> NDArray[np.float32]:
+        """(B K, 5 + Z): ue_block_rows of this episode's UEs (the rho column 0)."""
+        b, k, z = self._b, self._k, self._z
+        rows = self._rows.copy()
+        rows[:, 4] = tasks.size_bits.reshape(b * k) / self.params.tasks.size_max_bits
+        rows[:, 5:] = _identity(z).take(tasks.type_idx.reshape(b * k), axis=0)
+        return rows
 
 
 def ue_blocks(
@@ -98,19 +163,30 @@ def ue_blocks(
     b, k = tasks.size_bits.shape
     m = params.num_uavs
     z = params.tasks.num_types
-    x = params.region_size_m
-    per_ue = np.concatenate(
-        (
-            np.ones((b, k, 1)),
-            ue_xy_m / x,
-            rho[..., None],
-            (tasks.size_bits / params.tasks.size_max_bits)[..., None],
-            np.eye(z)[tasks.type_idx],
-        ),
-        axis=-1,
-    )  # (B, K, 5 + Z)
-    served = association[:, None, :] == np.arange(m)[None, :, None]  # (B, M, K)
-    return (served[..., None] * per_ue[:, None]).astype(np.float32)
+    blocks = np.zeros((b, m, k, 5 + z), dtype=np.float32)
+    _scatter_blocks(blocks.reshape(b * m, k, 5 + z), ue_block_rows(params, ue_xy_m, tasks), association, rho)
+    return blocks
+
+
+def ue_block_rows(params: SystemParams, ue_xy_m: NDArray, tasks: TaskBatch) -> NDArray[np.float32]:
+    """(B K, 5 + Z): every UE's block as its UAV sees it, with the rho column (3) left 0 for the decision."""
+    return EpisodeObservations(params, ue_xy_m).ue_block_rows(tasks)
+
+
+def _scatter_blocks(out: NDArray, rows: NDArray, association: NDArray, rho: NDArray) -> None:
+    """Write each UE's block (ue_block_rows' row, rho set) into out[b M + m_k, k] of the view out
+    ((B M), K, 5 + Z), zero already. rows is written to (its rho column)."""
+    b, k = association.shape
+    m = out.shape[0] // b
+    rows[:, 3] = rho.reshape(b * k)
+    # Each UE's (world, UAV) row and its own column; a UE without a decision (-1) is nobody's.
+    own_uav = (np.arange(b)[:, None] * m + association).ravel()
+    ues = np.tile(np.arange(k), b)
+    decided = (association >= 0).ravel()
+    if decided.all():
+        out[own_uav, ues] = rows
+    else:
+        out[own_uav[decided], ues[decided]] = rows[decided]
 
 
 def uav_observations(
@@ -121,14 +197,49 @@ def uav_observations(
 ) -> NDArray[np.float32]:
     """(B, M, uav_obs_dim) from the known UAV states and ue_blocks' output."""
     b, m, _ = uav_xy_known_m.shape
-    x = params.region_size_m
-    ids = np.broadcast_to(np.eye(m, dtype=np.float32), (b, m, m))
-    own = uav_xy_known_m / x
-    vel = uav_vel_known_mps / params.flight.speed_max_mps
-    # Others by increasing index: drop the diagonal of the (M, M) pair grid.
-    others_idx = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.int64).reshape(m, m - 1)
-    others = own[:, others_idx].reshape(b, m, 2 * (m - 1))
-    return np.concatenate((ids, own, vel, others, blocks.reshape(b, m, -1)), axis=-1, dtype=np.float32)
+    out = uav_observation_base(params, uav_xy_known_m, uav_vel_known_mps)
+    out[..., 3 * m + 2 :] = blocks.reshape(b, m, -1)
+    return out
+
+
+def uav_observation_base(
+    params: SystemParams, uav_xy_known_m: NDArray, uav_vel_known_mps: NDArray
+) -> NDArray[np.float32]:
+    """(B, M, uav_obs_dim): uav_observations with every UE block zero (what with_ue_blocks fills in)."""
+    b = np.shape(uav_xy_known_m)[0]
+    no_ues = np.zeros((b, params.num_ues, 2))  # the UAVs' part holds nothing of the UEs
+    return EpisodeObservations(params, no_ues).uav_observation_base(uav_xy_known_m, uav_vel_known_mps)
+
+
+def with_ue_blocks(
+    params: SystemParams, base: NDArray, rows: NDArray, association: NDArray, rho: NDArray
+) -> NDArray[np.float32]:
+    """A copy of uav_observation_base's base (B, M, uav_obs_dim) with the UE blocks written in, from
+    ue_block_rows' rows (B K, 5 + Z), not written to: the same array as uav_observations(params, ...,
+    ue_blocks(params, ue_xy_m, tasks, association, rho))."""
+    b, m, _ = base.shape
+    k = params.num_ues
+    out = base.copy()
+    # (B M, K, 5 + Z): merging B with M and splitting the blocks keeps this a view of out.
+    blocks = out[..., 3 * m + 2 :].reshape(b * m, k, 5 + params.tasks.num_types)
+    _scatter_blocks(blocks, rows.copy(), association, rho)
+    return out
+
+
+@functools.cache
+def _identity(n: int) -> NDArray[np.float32]:
+    """The (n, n) float32 identity (one-hot rows), made once and never written to."""
+    eye = np.eye(n, dtype=np.float32)
+    eye.flags.writeable = False
+    return eye
+
+
+@functools.cache
+def _others_index(m: int) -> NDArray[np.int64]:
+    """(M, M - 1): row i lists every UAV but i, by increasing index."""
+    index = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.int64).reshape(m, m - 1)
+    index.flags.writeable = False
+    return index
 
 
 def global_state(
@@ -142,21 +253,34 @@ def global_state(
     slot: int,
 ) -> NDArray[np.float32]:
     """(B, state_dim). association -1 (no decision yet) encodes as an all-zero one-hot."""
-    b = tasks.size_bits.shape[0]
-    m = params.num_uavs
-    x = params.region_size_m
-    assoc = (association[..., None] == np.arange(m)).astype(np.float32)
-    parts = (
-        (ue_xy_m / x).reshape(b, -1),
-        tasks.size_bits / params.tasks.size_max_bits,
-        np.eye(params.tasks.num_types)[tasks.type_idx].reshape(b, -1),
-        assoc.reshape(b, -1),
-        rho,
-        (uav_xy_m / x).reshape(b, -1),
-        (uav_vel_mps / params.flight.speed_max_mps).reshape(b, -1),
-        np.full((b, 1), slot / params.scenario.num_slots),
-    )
-    return np.concatenate(parts, axis=-1, dtype=np.float32)
+    out = global_state_base(params, ue_xy_m, tasks, uav_xy_m, uav_vel_mps, slot)
+    _write_decisions(params, out, association, rho)
+    return out
+
+
+def global_state_base(
+    params: SystemParams, ue_xy_m: NDArray, tasks: TaskBatch, uav_xy_m: NDArray, uav_vel_mps: NDArray, slot: int
+) -> NDArray[np.float32]:
+    """(B, state_dim): global_state with the decision columns (association one-hot, rho) zero."""
+    return EpisodeObservations(params, ue_xy_m).state_base(tasks, uav_xy_m, uav_vel_mps, slot)
+
+
+def with_decisions(params: SystemParams, base: NDArray, association: NDArray, rho: NDArray) -> NDArray[np.float32]:
+    """A copy of global_state_base's base (B, state_dim) with the association one-hot and rho written in."""
+    out = base.copy()
+    _write_decisions(params, out, association, rho)
+    return out
+
+
+def _write_decisions(params: SystemParams, state: NDArray, association: NDArray, rho: NDArray) -> None:
+    b, k = association.shape
+    m, z = params.num_uavs, params.tasks.num_types
+    if (association >= 0).all():
+        state[:, k * (3 + z) : k * (3 + z + m)] = _identity(m).take(association, axis=0).reshape(b, k * m)
+    else:  # -1 (no decision yet) is the all-zero row
+        one_hot = state[:, k * (3 + z) : k * (3 + z + m)].reshape(b, k, m)
+        np.equal(association[..., None], np.arange(m), out=one_hot, casting="unsafe")
+    state[:, k * (3 + z + m) : k * (4 + z + m)] = rho
 
 
 def ue_actions_to_decisions(params: SystemParams, actions: NDArray) -> tuple[NDArray[np.int64], NDArray]:
@@ -175,5 +299,7 @@ def uav_actions_to_commands(params: SystemParams, actions: NDArray) -> tuple[NDA
     """
     accel = params.flight.accel_max_mps2 * actions[..., 0]
     heading = 2.0 * np.pi * actions[..., 1]
-    accel_xy = np.stack((accel * np.cos(heading), accel * np.sin(heading)), axis=-1)
+    accel_xy = np.empty((*accel.shape, 2))
+    np.multiply(accel, np.cos(heading), out=accel_xy[..., 0])
+    np.multiply(accel, np.sin(heading), out=accel_xy[..., 1])
     return accel_xy, actions[..., 2].copy(), actions[..., 3:].copy()

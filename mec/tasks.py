@@ -9,12 +9,13 @@ worst case c_wc = c_hat_z + eps_z.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.params import SystemParams
+from mec.params import SystemParams, TaskParams
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class TaskBatch:
             )
         for name in ("size_bits", "complexity_hat_cpb", "complexity_true_cpb"):
             value = np.asarray(getattr(self, name))
-            if not np.all(np.isfinite(value)) or np.any(value <= 0):
+            if not ((value > 0) & (value < np.inf)).all():  # NaN fails both
                 raise ValueError(f"TaskBatch.{name} must be finite and > 0 everywhere")
         eps = self.complexity_error_cpb
         if isinstance(eps, bool) or not isinstance(eps, int | float) or not np.isfinite(eps) or eps < 0:
@@ -60,6 +61,14 @@ class TaskBatch:
         return self.complexity_hat_cpb + self.complexity_error_cpb
 
 
+@functools.lru_cache(maxsize=16)
+def _complexity_table(tasks: TaskParams) -> NDArray[np.float64]:
+    """c_hat_z of every type (TaskParams.complexity_hat_cpb), made once per parameter set, read-only."""
+    table = tasks.complexity_hat_cpb
+    table.flags.writeable = False
+    return table
+
+
 def draw_tasks(rng: np.random.Generator, batch: int, params: SystemParams) -> TaskBatch:
     """Draw one slot's tasks for `batch` worlds of params.num_ues UEs (see the module docstring)."""
     if isinstance(batch, bool) or not isinstance(batch, int | np.integer) or batch < 1:
@@ -68,7 +77,7 @@ def draw_tasks(rng: np.random.Generator, batch: int, params: SystemParams) -> Ta
     shape = (batch, params.num_ues)
     size_bits = rng.uniform(t.size_min_bits, t.size_max_bits, size=shape)
     type_idx = rng.integers(0, t.num_types, size=shape, dtype=np.int64)
-    c_hat = t.complexity_hat_cpb[type_idx]
+    c_hat = _complexity_table(t).take(type_idx)
     delta = rng.uniform(-t.complexity_error_cpb, t.complexity_error_cpb, size=shape)
     return TaskBatch(
         size_bits=size_bits,

@@ -12,11 +12,15 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from mec.channel import (
+    ChannelDraws,
     ChannelState,
     associated_beamformers,
     associated_sinr,
+    associated_sinr_pair,
     beamformers,
+    channel_state_from_draws,
     channel_vectors,
+    draw_channel_randoms,
     draw_channel_state,
     draw_csi_error,
     draw_fading,
@@ -426,3 +430,76 @@ def test_fewer_transmitters_raise_the_nominal_sinr_and_the_fixed_w_worst_case(se
     assert np.all(realised_sinr(w_sub, state.h_hat, tx, params) >= nominal_all * (1 - 1e-9))
     wc_all = worst_case_sinr(w_all, state.h_hat, state.eps_abs, everyone, params)
     assert np.all(worst_case_sinr(w_all, state.h_hat, state.eps_abs, tx, params) >= wc_all * (1 - 1e-12))
+
+
+# --- the channel built from randoms drawn ahead, and the fused SINR of a slot ----------------------
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 12.5])
+def test_channels_from_randoms_drawn_ahead_are_the_drawn_channels(offset_m: float) -> None:
+    params = _params(6, 3)
+    rng = np.random.default_rng(31)
+    ue, est = draw_positions(rng, 3, params)
+    true = est + offset_m
+    drawn = draw_channel_state(params, ue, est, true, np.random.default_rng(5))
+    rng = np.random.default_rng(5)
+    draws = draw_channel_randoms(rng, (3, 6, 3), params)
+    built = channel_state_from_draws(params, ue, est, true, draws)
+    for name in ("h_hat", "h_true", "eps_abs"):
+        np.testing.assert_array_equal(getattr(built, name), getattr(drawn, name))
+    # The same stream afterwards: draw_channel_state took exactly these randoms.
+    rng_after = np.random.default_rng(5)
+    draw_channel_state(params, ue, est, true, rng_after)
+    assert rng.uniform() == rng_after.uniform()
+
+
+def test_channel_draws_are_checked() -> None:
+    params = _params(4, 2)
+    ue, uav = draw_positions(np.random.default_rng(0), 1, params)
+    good = draw_channel_randoms(np.random.default_rng(0), (1, 4, 2), params)
+    with pytest.raises(ValueError, match="fading_normals"):
+        ChannelDraws(good.fading_normals[..., :1], good.error_normals, good.error_uniforms)
+    with pytest.raises(ValueError, match="error_uniforms"):
+        ChannelDraws(good.fading_normals, good.error_normals, good.error_uniforms[0])
+    with pytest.raises(ValueError, match="one shape"):
+        ChannelDraws(good.fading_normals, good.error_normals[..., :2, :], good.error_uniforms)
+    other = draw_channel_randoms(np.random.default_rng(0), (1, 4, 3), params)
+    with pytest.raises(ValueError, match="draws"):
+        channel_state_from_draws(params, ue, uav, uav, other)
+    with pytest.raises(ValueError, match="shape"):
+        draw_channel_randoms(np.random.default_rng(0), (1, 4), params)
+
+
+def test_channel_state_layouts_are_its_arrays_rearranged() -> None:
+    _, _, _, state, _ = _world(12, b=2, k=5, m=3)
+    np.testing.assert_array_equal(state.h_hat_by_uav, np.moveaxis(state.h_hat, 1, -1))
+    assert state.h_hat_by_uav.flags.c_contiguous
+    np.testing.assert_array_equal(state.eps_by_uav, np.swapaxes(state.eps_abs, 1, 2))
+    np.testing.assert_allclose(state.h_hat_norms, np.linalg.norm(state.h_hat, axis=-1), rtol=1e-14)
+    # A state made by hand gets the same layouts, made when first read.
+    by_hand = ChannelState(state.h_hat.copy(), state.h_true.copy(), state.eps_abs.copy())
+    np.testing.assert_array_equal(by_hand.h_hat_by_uav, state.h_hat_by_uav)
+    np.testing.assert_array_equal(by_hand.h_hat_norms, state.h_hat_norms)
+
+
+@given(st.integers(0, 10_000), st.sampled_from(list(Beamformer)))
+def test_the_sinr_pair_is_the_two_associated_sinrs(seed: int, beamformer: Beamformer) -> None:
+    params, _, _, state, tx = _world(seed, b=3, k=6, m=3, beamformer=beamformer)
+    assoc = np.random.default_rng(seed).integers(0, 3, size=(3, 6))
+    w_own = associated_beamformers(state.h_hat, tx, assoc, params)
+    worst, realised = associated_sinr_pair(state, tx, assoc, params)
+    np.testing.assert_array_equal(
+        worst, associated_sinr(w_own, state.h_hat, assoc, tx, params, eps_abs=state.eps_abs)
+    )
+    np.testing.assert_array_equal(realised, associated_sinr(w_own, state.h_true, assoc, tx, params))
+
+
+def test_the_sinr_pair_refuses_bad_decisions() -> None:
+    params, _, _, state, tx = _world(3, b=1, k=4, m=2)
+    with pytest.raises(ValueError, match="association"):
+        associated_sinr_pair(state, tx, np.full((1, 4), 2), params)
+    with pytest.raises(ValueError, match="transmitting"):
+        associated_sinr_pair(state, tx.astype(float), np.zeros((1, 4), np.int64), params)
+    bad = ChannelState(state.h_hat, state.h_true, -state.eps_abs)
+    with pytest.raises(ValueError, match="eps_abs"):
+        associated_sinr_pair(bad, tx, np.zeros((1, 4), np.int64), params)

@@ -18,6 +18,7 @@ from mec.computing import (
     local_delay_s,
     local_energy_j,
     meets_deadline,
+    planned_and_realised_costs,
     service_cost,
     service_delay_s,
     split_bits,
@@ -367,3 +368,35 @@ def test_task_batch_is_validated_by_field() -> None:
     ):
         with pytest.raises(ValueError, match=name):
             TaskBatch(**{**ok, name: bad})
+
+
+@given(st.integers(0, 10_000))
+def test_planned_and_realised_costs_are_the_two_service_costs(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    shape = (3, 7)
+    size = rng.uniform(3.5e6, 4.5e6, shape)
+    rho = np.where(rng.uniform(size=shape) < 0.2, 0.0, rng.uniform(size=shape))
+    rho[0, 0] = 1.0
+    c_wc = rng.choice([520.0, 770.0, 1520.0], shape)
+    c_true = c_wc - rng.uniform(0.0, 40.0, shape)
+    rates = rng.uniform(0.0, 2e7, (2, *shape)) * (rng.uniform(size=(2, *shape)) > 0.1)  # some rates 0
+    f_u = rng.uniform(0.0, 1e10, shape) * (rng.uniform(size=shape) > 0.1)
+    planned, realised = planned_and_realised_costs(size, rho, c_true, c_wc, rates[0], rates[1], f_u, P)
+    for got, want in (
+        (planned, service_cost(size, rho, c_wc, c_wc, rates[0], f_u, P)),
+        (realised, service_cost(size, rho, c_true, c_wc, rates[1], f_u, P)),
+    ):
+        for f in dataclasses.fields(got):
+            np.testing.assert_array_equal(getattr(got, f.name), getattr(want, f.name), err_msg=f.name)
+
+
+def test_planned_and_realised_costs_refuse_bad_input_by_name() -> None:
+    one = np.ones((1, 2))
+    args = dict(size_bits=4e6 * one, rho=0.5 * one, complexity_true_cpb=510 * one, complexity_wc_cpb=520 * one,
+                rate_wc_bps=1e6 * one, rate_real_bps=2e6 * one, uav_freq_hz=1e9 * one)
+    for name in ("complexity_true_cpb", "rate_wc_bps", "rate_real_bps", "uav_freq_hz"):
+        bad = dict(args, **{name: np.array([[1.0, np.nan]])})
+        with pytest.raises(ValueError, match=name):
+            planned_and_realised_costs(**bad, params=P)
+    with pytest.raises(ValueError, match="rho"):
+        planned_and_realised_costs(**dict(args, rho=np.array([[0.5, 1.5]])), params=P)

@@ -24,21 +24,36 @@ def test_ideal_fence_by_hand():
 
 
 def test_command_fence_holds_the_target_to_the_stopping_speed():
-    params = FenceParams()
+    params = FenceParams(brake_accel_frac=0.5)
+    zero = np.zeros((1, 2))
     # 50 m from the east wall: stop 10 m short at 2.5 m/s^2 -> at most sqrt(2 * 2.5 * 40) = 14.1 m/s east.
     cmd, fenced = fence_command(
-        np.array([[950.0, 500.0]]), np.array([[12.0, 0.0]]), np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, params
+        np.array([[950.0, 500.0]]), np.array([[12.0, 0.0]]), zero, np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, 5.0, params
     )
     assert fenced[0]
     assert 12.0 + cmd[0, 0] == pytest.approx(np.sqrt(2 * 2.5 * 40.0))
+    # Accelerating east at 5 m/s^2 it still covers 12 * 1 + 5 / 2 = 14.5 m before the jerk limit (5 m/s^3)
+    # has brought the acceleration to zero: 25.5 m of room left.
+    cmd, _ = fence_command(
+        np.array([[950.0, 500.0]]),
+        np.array([[12.0, 0.0]]),
+        np.array([[5.0, 0.0]]),
+        np.array([[5.0, 0.0]]),
+        1.0,
+        1000.0,
+        5.0,
+        5.0,
+        params,
+    )
+    assert 12.0 + cmd[0, 0] == pytest.approx(np.sqrt(2 * 2.5 * 25.5))
     # Far from every wall nothing changes.
     cmd, fenced = fence_command(
-        np.array([[500.0, 500.0]]), np.array([[12.0, 0.0]]), np.array([[3.0, 4.0]]), 1.0, 1000.0, 5.0, params
+        np.array([[500.0, 500.0]]), np.array([[12.0, 0.0]]), zero, np.array([[3.0, 4.0]]), 1.0, 1000.0, 5.0, 5.0, params
     )
     assert not fenced[0] and cmd.tolist() == [[3.0, 4.0]]
     # A command that would have to brake harder than a_max is scaled back to a_max.
     cmd, fenced = fence_command(
-        np.array([[985.0, 500.0]]), np.array([[20.0, 0.0]]), np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, params
+        np.array([[985.0, 500.0]]), np.array([[20.0, 0.0]]), zero, np.array([[5.0, 0.0]]), 1.0, 1000.0, 5.0, 5.0, params
     )
     assert fenced[0] and np.linalg.norm(cmd[0]) == pytest.approx(5.0)
 
@@ -62,7 +77,13 @@ def test_full_thrust_at_a_wall_stays_inside_and_is_reported(mode):
         intended.append(flight.intended_xy_m[0, 0, 0])
     assert max(xs) <= LIMITS.region_size_m
     assert any(fenced) and not all(fenced)
-    assert max(intended) > LIMITS.region_size_m  # what the agent asked for: the reward's P_o scores it
+    if mode is FlightMode.IDEAL:
+        # Clipped at the wall, the UAV keeps asking to go on: the reward's P_o scores that.
+        assert max(intended) > LIMITS.region_size_m
+    else:
+        # The fence brakes the reference early (from 20 m/s at a quarter of a_max: ~170 m out), so even
+        # the command's own one-slot reach stays inside.
+        assert max(intended) <= LIMITS.region_size_m
     fleet.close()
 
 
@@ -75,7 +96,7 @@ def test_without_the_fence_the_uav_leaves():
     assert flight.pos_xyz_m[0, 0, 0] > 1000.0 and not flight.fenced.any()
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(
     start=st.tuples(st.floats(20.0, 980.0), st.floats(20.0, 980.0)),
     headings=st.lists(st.floats(0.0, 2 * np.pi), min_size=25, max_size=25),

@@ -211,13 +211,13 @@ def test_altitude_is_checked_in_3d_and_skipped_in_2d() -> None:
     t = np.linspace(0.0, 4.0, 41)
     pos = np.full((t.size, 2, 3), 500.0)
     pos[..., 2] = 200.0
-    pos[:, 1, 2] = 200.0 - 3.0 * np.exp(-((t - 2.0) ** 2))  # 3 m low at t = 2, over the 2 m tolerance
+    pos[:, 1, 2] = 200.0 - 4.0 * np.exp(-((t - 2.0) ** 2))  # 4 m low at t = 2, over the 3 m tolerance
     report = validate_trajectory(t, pos, LIMITS, checks=frozenset({Quantity.ALTITUDE}))
     (violation,) = report.violations
     assert (violation.uav, violation.quantity) == (1, Quantity.ALTITUDE)
     assert violation.time_s == pytest.approx(2.0, abs=1e-12)
-    assert violation.value == pytest.approx(3.0, rel=1e-12)
-    assert violation.limit == 2.0
+    assert violation.value == pytest.approx(4.0, rel=1e-12)
+    assert violation.limit == 3.0
     flat = validate_trajectory(t, pos[..., :2], LIMITS, checks=frozenset({Quantity.ALTITUDE}))
     assert flat.ok and Quantity.ALTITUDE not in flat.checked
 

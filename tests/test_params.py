@@ -62,7 +62,7 @@ def test_fill_in_defaults() -> None:
     assert p.channel.carrier_freq_hz == 2e9 and p.channel.antenna_spacing_wavelengths == 0.5
     assert p.flight.separation_min_m == 50.0
     assert p.reward.centroid_threshold_m == 100.0
-    assert (p.reward.uav_energy_coef, p.reward.uav_distance_coef) == (1.0, 1.0)
+    assert (p.reward.uav_energy_coef, p.reward.uav_distance_coef) == (0.5, 0.5)  # revised fill-in
     assert p.agent.rho_hat_margin == 0.2
     assert p.deadline_s == p.scenario.slot_s == 1.0
     assert p.flight.jerk_max_mps3 == 5.0

@@ -14,7 +14,7 @@ from mec.channel import draw_channel_state
 from mec.heuristic import heuristic_decisions
 from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
 from mec.params import CollisionCombine, PenaltyShape, SystemParams
-from mec.rewards import collision_penalty, compute_rewards, penalty
+from mec.rewards import collision_penalty, compute_rewards, pair_distances_m, penalty
 from mec.scenario import draw_positions
 from mec.tasks import draw_tasks
 
@@ -125,10 +125,11 @@ def test_uav_rewards_by_hand() -> None:
     np.testing.assert_allclose(terms.uav_deadline_penalty, [[(3.0 - math.exp(-0.5)) / 2.0, 2.0, 1.0]])
     np.testing.assert_allclose(terms.uav_region_penalty, [[1.0, 1.0, 1.5]])
     np.testing.assert_array_equal(terms.uav_collision_penalty, [[1.0, 1.0, 1.0]])
+    k1, k2 = params.reward.uav_energy_coef, params.reward.uav_distance_coef
     expected = [
-        -(1.62 + centroid_0) * (3.0 - math.exp(-0.5)) / 2.0,
-        -(2.11 + 1.0) * 2.0,
-        -1.381 * 1.5,  # empty: varpi E_fly only, no centroid term, P_T = 1, outside by 10 m
+        -(k1 * 1.62 + k2 * centroid_0) * (3.0 - math.exp(-0.5)) / 2.0,
+        -(k1 * 2.11 + k2 * 1.0) * 2.0,
+        -k1 * 1.381 * 1.5,  # empty: varpi E_fly only, no centroid term, P_T = 1, outside by 10 m
     ]
     np.testing.assert_allclose(terms.uav_reward, [expected], rtol=1e-12)
 
@@ -247,3 +248,100 @@ def test_rewards_of_a_real_slot_are_finite_and_negative() -> None:
     assert terms.ue_reward.shape == (3, 8) and terms.uav_reward.shape == (3, 3)
     assert np.all(np.isfinite(terms.ue_reward)) and np.all(terms.ue_reward < 0)
     assert np.all(np.isfinite(terms.uav_reward)) and np.all(terms.uav_reward < 0)
+
+
+# --- the fast arithmetic against the plain one ---------------------------------------------------
+
+
+def _plain_rewards(params, outcome, decisions, ue, uav, fly) -> dict[str, np.ndarray]:
+    """The rewards written the straightforward way (masks over (B, K, M), einsum, np.linalg.norm)."""
+    b = outcome.delay_wc_s.shape[0]
+    m = outcome.num_served.shape[1]
+    rw, t_max = params.reward, params.deadline_s
+    assoc = decisions.association
+    uav_energy = outcome.energy_uav_compute_j + fly
+    ue_energy = outcome.energy_local_j + outcome.energy_offload_j
+    ue_penalty = penalty(outcome.delay_wc_s, t_max, t_max, rw.penalty_shape)
+    ue_weighted = ue_energy + rw.energy_weight * uav_energy[np.arange(b)[:, None], assoc]
+    served = assoc[:, :, None] == np.arange(m)
+    count = outcome.num_served.astype(np.float64)
+    per_ue = np.maximum(count, 1.0)
+
+    def mean_over_served(x):
+        return np.where(served, x[:, :, None], 0.0).sum(axis=1) / per_ue
+
+    energy_term = mean_over_served(ue_energy) + rw.uav_energy_weight * uav_energy
+    centroid = np.einsum("bkm,bkc->bmc", served.astype(np.float64), ue) / per_ue[..., None]
+    centroid_penalty = np.where(
+        count > 0,
+        penalty(np.linalg.norm(uav - centroid, axis=-1), rw.centroid_threshold_m, params.region_size_m,
+                rw.penalty_shape),
+        0.0,
+    )
+    deadline_penalty = np.where(count > 0, mean_over_served(ue_penalty), 1.0)
+    region_penalty = 1.0 + np.linalg.norm(uav - np.clip(uav, 0.0, params.region_size_m), axis=-1) / (
+        params.flight.speed_max_mps
+    )
+    diff = uav[:, :, None, :] - uav[:, None, :, :]
+    pair = penalty(params.flight.separation_min_m, np.sqrt(np.einsum("bijc,bijc->bij", diff, diff)),
+                   params.flight.separation_min_m, rw.penalty_shape)
+    off = ~np.eye(m, dtype=bool)
+    if m < 2:
+        collision = np.ones((b, m))
+    elif rw.collision_combine is CollisionCombine.PRODUCT:
+        collision = np.where(off, pair, 1.0).prod(axis=2)
+    else:
+        collision = np.where(off, pair, 0.0).sum(axis=2) / (m - 1)
+    uav_reward = (
+        -(rw.uav_energy_coef * energy_term + rw.uav_distance_coef * centroid_penalty)
+        * deadline_penalty * region_penalty * collision
+    )
+    return {
+        "ue_reward": -ue_weighted * ue_penalty, "uav_reward": uav_reward, "ue_weighted_energy_j": ue_weighted,
+        "ue_penalty": ue_penalty, "uav_energy_term": energy_term, "uav_centroid_penalty": centroid_penalty,
+        "uav_deadline_penalty": deadline_penalty, "uav_region_penalty": region_penalty,
+        "uav_collision_penalty": collision,
+    }
+
+
+@given(
+    st.integers(1, 5), st.integers(1, 25), st.integers(1, 6), st.integers(0, 10_000),
+    st.sampled_from(list(CollisionCombine)),
+)
+def test_rewards_are_the_plain_arithmetic_to_the_bit(b: int, k: int, m: int, seed: int, combine) -> None:
+    # numpy sums a masked (B, K, M) array over K one UE after another when M > 1 and pairwise when
+    # M = 1; the rewards' per-UAV sums must give those numbers exactly, whatever the shape.
+    rng = np.random.default_rng(seed)
+    params = _params(k, m, collision_combine=combine)
+    assoc = rng.integers(0, m, (b, k))
+    offload = rng.uniform(0.0, 2.0, (b, k))
+    offload[rng.uniform(size=(b, k)) < 0.05] = np.inf  # a zero worst-case rate
+    delay = rng.uniform(0.2, 3.0, (b, k))
+    delay[rng.uniform(size=(b, k)) < 0.05] = np.inf
+    outcome = _outcome(
+        b, k, m,
+        energy_local_j=rng.uniform(0.0, 1.0, (b, k)),
+        energy_offload_j=offload,
+        energy_uav_compute_j=rng.uniform(0.0, 3.0, (b, m)),
+        delay_wc_s=delay,
+        num_served=(assoc[:, :, None] == np.arange(m)).sum(axis=1),
+    )
+    decisions = SlotDecisions(assoc, np.zeros((b, k)), np.ones((b, m)), np.ones((b, m, k)))
+    ue = rng.uniform(0.0, 1000.0, (b, k, 2))
+    uav = rng.uniform(-100.0, 1100.0, (b, m, 2))
+    if m > 1:
+        uav[:, 1] = uav[:, 0] + rng.normal(0.0, 30.0, (b, 2))  # a close pair
+    fly = rng.uniform(90.0, 140.0, (b, m))
+    plain = _plain_rewards(params, outcome, decisions, ue, uav, fly)
+    terms = compute_rewards(params, outcome, decisions, ue, uav, fly)
+    for name, value in plain.items():
+        np.testing.assert_array_equal(getattr(terms, name), value, err_msg=name)
+
+
+def test_pair_distances_by_brute_force() -> None:
+    xy = np.random.default_rng(2).uniform(-50.0, 1050.0, (3, 4, 2))
+    d = pair_distances_m(xy)
+    for b in range(3):
+        for i in range(4):
+            for j in range(4):
+                assert math.isclose(d[b, i, j], math.hypot(*(xy[b, i] - xy[b, j])), rel_tol=1e-15)

@@ -144,7 +144,7 @@ class FlightChain:
     # -- one slot --------------------------------------------------------------------------------------
     def step(self, accel_cmd_xy_mps2: NDArray) -> ChainSlot:
         """Fly one slot from commands (n, 2) m/s^2 (checked by the caller)."""
-        ref_pos, ref_vel, _ = self.planner.state
+        ref_pos, ref_vel, ref_acc = self.planner.state
         intended = intended_position(ref_pos, ref_vel, accel_cmd_xy_mps2, self.slot_s)
         command, fenced = accel_cmd_xy_mps2, np.zeros(self.n, dtype=bool)
         fence = self.config.fence
@@ -152,10 +152,12 @@ class FlightChain:
             command, fenced = fence_command(
                 ref_pos,
                 ref_vel,
+                ref_acc,
                 accel_cmd_xy_mps2,
                 self.slot_s,
                 self.limits.region_size_m,
                 self.limits.accel_max_mps2,
+                self.limits.jerk_max_mps3,
                 fence,
             )
         ref = self.planner.plan_slot(command)

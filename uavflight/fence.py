@@ -16,7 +16,9 @@ the jerk limit; the resulting command is scaled back under a_max if it has to be
 
 Either way ``intended_xy_m``, where the agent's command alone would have taken the UAV
 (q + v delta + a delta^2 / 2), is what the out-of-region penalty scores, and every intervention is
-counted.
+counted. In IDEAL mode a UAV clipped at a wall that keeps pushing is penalised for it; in RUCKIG mode
+the fence starts braking so far out (about 170 m from a wall at 20 m/s) that a command's one-slot reach
+stays inside and P_o stays 1: the fence, not the penalty, keeps the UAV in.
 """
 
 from __future__ import annotations
@@ -40,8 +42,10 @@ class FenceMode(Enum):
 @dataclass(frozen=True)
 class FenceParams:
     mode: FenceMode = FenceMode.REGION
-    # Braking at half of a_max leaves the jerk-limited reference room to reach that deceleration.
-    brake_accel_frac: float = 0.5
+    # Braking at a quarter of a_max leaves the jerk-limited reference room to reach that deceleration
+    # along the wall's normal whatever its plan does along the wall (measured: at half of a_max random
+    # commands took the reference up to 12 m past the wall).
+    brake_accel_frac: float = 0.25
     # Stop this far inside the wall (the autopilot tracks its reference to a few tenths of a metre).
     margin_m: float = 10.0
 
@@ -76,20 +80,31 @@ def fence_ideal(
 def fence_command(
     pos_xy_m: NDArray,
     vel_xy_mps: NDArray,
+    accel_xy_mps2: NDArray,
     accel_cmd_xy_mps2: NDArray,
     slot_s: float,
     region_m: float,
     accel_max_mps2: float,
+    jerk_max_mps3: float,
     params: FenceParams,
 ) -> tuple[NDArray, NDArray[np.bool_]]:
     """The command (N, 2) that keeps each target velocity inside the fence's speed allowance.
 
-    pos_xy_m, vel_xy_mps: the reference state the planner starts from. Returns (command, fenced (N,)).
+    pos_xy_m, vel_xy_mps, accel_xy_mps2: the reference state the planner starts from (N, 2). An
+    acceleration towards a wall keeps carrying the reference towards it until the jerk limit has
+    brought it to zero (for a / j_max), so the room to that wall is counted from where that leaves the
+    reference. Returns (command, fenced (N,)).
     """
     a_brake = params.brake_accel_frac * accel_max_mps2
     target = vel_xy_mps + accel_cmd_xy_mps2 * slot_s
-    room_high = np.maximum(region_m - params.margin_m - pos_xy_m, 0.0)
-    room_low = np.maximum(pos_xy_m - params.margin_m, 0.0)
+    # Distance the reference still covers towards each wall while its acceleration decays: the upper
+    # wall sees the positive components, the lower wall the negative ones.
+    up_t = np.maximum(accel_xy_mps2, 0.0) / jerk_max_mps3
+    down_t = np.maximum(-accel_xy_mps2, 0.0) / jerk_max_mps3
+    carry_up = np.maximum(vel_xy_mps, 0.0) * up_t + 0.5 * np.maximum(accel_xy_mps2, 0.0) * up_t * up_t
+    carry_down = np.maximum(-vel_xy_mps, 0.0) * down_t + 0.5 * np.maximum(-accel_xy_mps2, 0.0) * down_t * down_t
+    room_high = np.maximum(region_m - params.margin_m - pos_xy_m - carry_up, 0.0)
+    room_low = np.maximum(pos_xy_m - params.margin_m - carry_down, 0.0)
     allowed_high = np.sqrt(2.0 * a_brake * room_high)
     allowed_low = -np.sqrt(2.0 * a_brake * room_low)
     fenced_target = np.clip(target, allowed_low, allowed_high)
