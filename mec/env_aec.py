@@ -41,27 +41,18 @@ Version history
 
 from __future__ import annotations
 
-import functools
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces as gym_spaces
 from pettingzoo import AECEnv
 from pettingzoo.utils import AgentSelector
 
-from mec.core import EnvConfig, MecCore, StepResult
-from mec.env_views import (
-    action_box,
-    agent_infos,
-    agent_names,
-    build_config,
-    check_render_mode,
-    observation_box,
-)
+from mec.core import EnvConfig, StepResult
+from mec.env_views import MecView, agent_infos
 from uavflight.fleet import FlightMode
 
 
-class MecAECEnv(AECEnv):
+class MecAECEnv(MecView, AECEnv):
     """The AEC view (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"name": "uavmec_aec_v0", "render_modes": [], "is_parallelizable": False}
@@ -76,24 +67,8 @@ class MecAECEnv(AECEnv):
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
-        check_render_mode(render_mode)
-        self.render_mode = render_mode
-        self.core = MecCore(build_config(config, flight, num_ues, num_uavs), num_worlds=1)
-        self.layout = self.core.layout
-        self._ues, self._uavs = agent_names(self.layout)
-        self.possible_agents = self._ues + self._uavs
+        self._build(config, flight, num_ues, num_uavs, render_mode)
         self._index = {name: i for i, name in enumerate(self._ues)} | {name: i for i, name in enumerate(self._uavs)}
-        self.agents: list[str] = []
-
-    @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
-    def observation_space(self, agent: str) -> gym_spaces.Box:
-        dim = self.layout.ue_obs_dim if agent.startswith("ue_") else self.layout.uav_obs_dim
-        return observation_box(dim, self.core.params)
-
-    @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> gym_spaces.Box:
-        dim = self.layout.ue_action_dim if agent.startswith("ue_") else self.layout.uav_action_dim
-        return action_box(dim)
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> None:
         self.core.reset(seed)
@@ -114,9 +89,6 @@ class MecAECEnv(AECEnv):
         if agent.startswith("ue_"):
             return self.core.ue_observations()[0, i]
         return self.core.uav_observations()[0, i]
-
-    def state(self) -> np.ndarray:
-        return self.core.state()[0]
 
     def step(self, action: Any) -> None:
         agent = self.agent_selection
@@ -146,23 +118,6 @@ class MecAECEnv(AECEnv):
             self._clear_rewards()
         self.agent_selection = self._selector.next()
         self._accumulate_rewards()
-
-    def _checked(self, agent: str, action: Any) -> np.ndarray:
-        if action is None:
-            raise ValueError(f"{agent}: action is None but the agent is alive")
-        a = np.asarray(action, dtype=np.float64)
-        expected = self.action_space(agent).shape
-        if a.shape != expected:
-            raise ValueError(f"{agent}: action must have shape {expected}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{agent}: action holds NaN or infinity: {a}")
-        return a
-
-    def render(self) -> None:
-        return None
-
-    def close(self) -> None:
-        self.core.close()
 
 
 def env(**kwargs: Any) -> MecAECEnv:

@@ -19,26 +19,17 @@ Version history
 
 from __future__ import annotations
 
-import functools
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces as gym_spaces
 from pettingzoo import ParallelEnv
 
-from mec.core import EnvConfig, MecCore, StepResult
-from mec.env_views import (
-    action_box,
-    agent_infos,
-    agent_names,
-    build_config,
-    check_render_mode,
-    observation_box,
-)
+from mec.core import EnvConfig, StepResult
+from mec.env_views import MecView, agent_infos
 from uavflight.fleet import FlightMode
 
 
-class MecParallelEnv(ParallelEnv):
+class MecParallelEnv(MecView, ParallelEnv):
     """The parallel view (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"name": "uavmec_parallel_v0", "render_modes": []}
@@ -52,24 +43,8 @@ class MecParallelEnv(ParallelEnv):
         num_uavs: int | None = None,
         render_mode: str | None = None,
     ) -> None:
-        check_render_mode(render_mode)
-        self.render_mode = render_mode
-        self.core = MecCore(build_config(config, flight, num_ues, num_uavs), num_worlds=1)
-        self.layout = self.core.layout
-        self._ues, self._uavs = agent_names(self.layout)
-        self.possible_agents = self._ues + self._uavs
-        self.agents: list[str] = []
+        self._build(config, flight, num_ues, num_uavs, render_mode)
         self.last_result: StepResult | None = None
-
-    @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
-    def observation_space(self, agent: str) -> gym_spaces.Box:
-        dim = self.layout.ue_obs_dim if agent.startswith("ue_") else self.layout.uav_obs_dim
-        return observation_box(dim, self.core.params)
-
-    @functools.cache  # noqa: B019
-    def action_space(self, agent: str) -> gym_spaces.Box:
-        dim = self.layout.ue_action_dim if agent.startswith("ue_") else self.layout.uav_action_dim
-        return action_box(dim)
 
     def _observations(self) -> dict[str, np.ndarray]:
         ue = self.core.ue_observations()[0]
@@ -83,9 +58,6 @@ class MecParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self.last_result = None
         return self._observations(), {a: {} for a in self.agents}
-
-    def state(self) -> np.ndarray:
-        return self.core.state()[0]
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
@@ -108,21 +80,6 @@ class MecParallelEnv(ParallelEnv):
         if result.truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
-
-    def _checked(self, agent: str, action: Any) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
-        expected = self.action_space(agent).shape
-        if a.shape != expected:
-            raise ValueError(f"{agent}: action must have shape {expected}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{agent}: action holds NaN or infinity: {a}")
-        return a
-
-    def render(self) -> None:
-        return None
-
-    def close(self) -> None:
-        self.core.close()
 
 
 def parallel_env(**kwargs: Any) -> MecParallelEnv:

@@ -6,12 +6,13 @@ Both views are B = 1 windows on ``mec.core.MecCore``; nothing here computes the 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces as gym_spaces
 
-from mec.core import EnvConfig
+from mec.core import EnvConfig, MecCore
 from mec.episode_stats import EpisodeSummary, SlotInfo
 from mec.params import SystemParams
 from mec.spaces import Layout
@@ -100,3 +101,57 @@ def agent_infos(info: SlotInfo, episode: EpisodeSummary | None, layout: Layout) 
         for agent_info in out.values():
             agent_info["episode"] = dict(summary)
     return out
+
+
+class MecView:
+    """What both PettingZoo views are made of: a B = 1 core, the agents, their spaces, the checks.
+
+    Mixed in before AECEnv / ParallelEnv, so that its methods are the ones PettingZoo calls.
+    """
+
+    def _build(
+        self,
+        config: EnvConfig | None,
+        flight: FlightMode | str | None,
+        num_ues: int | None,
+        num_uavs: int | None,
+        render_mode: str | None,
+    ) -> None:
+        check_render_mode(render_mode)
+        self.render_mode = render_mode
+        self.core = MecCore(build_config(config, flight, num_ues, num_uavs), num_worlds=1)
+        self.layout = self.core.layout
+        self._ues, self._uavs = agent_names(self.layout)
+        self.possible_agents = self._ues + self._uavs
+        self.agents: list[str] = []
+
+    @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
+    def observation_space(self, agent: str) -> gym_spaces.Box:
+        dim = self.layout.ue_obs_dim if agent.startswith("ue_") else self.layout.uav_obs_dim
+        return observation_box(dim, self.core.params)
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> gym_spaces.Box:
+        dim = self.layout.ue_action_dim if agent.startswith("ue_") else self.layout.uav_action_dim
+        return action_box(dim)
+
+    def state(self) -> np.ndarray:
+        return self.core.state()[0]
+
+    def _checked(self, agent: str, action: Any) -> np.ndarray:
+        """The action as float64, or a ValueError naming the agent (None, wrong shape, NaN or inf)."""
+        if action is None:
+            raise ValueError(f"{agent}: action is None but the agent is alive")
+        a = np.asarray(action, dtype=np.float64)
+        expected = self.action_space(agent).shape
+        if a.shape != expected:
+            raise ValueError(f"{agent}: action must have shape {expected}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{agent}: action holds NaN or infinity: {a}")
+        return a
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        self.core.close()

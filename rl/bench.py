@@ -8,6 +8,10 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
            flight.ruckig.share.{ruckig,mavlink,physics,filter}: the share of an in-process slot spent in
            each, from each part timed alone at the same size (mavlink = frames x their encode+parse cost,
            the remainder is glue)
+  tracking how well the RUCKIG chain flies (accuracy, not speed): flight.ruckig.tracking_{p95,max}_m, the
+           horizontal distance of the flown position from its reference at every physics step, and
+           flight.ruckig.altitude_error_max_m, flight.ruckig.estimate_error_{rms,p95}_m (the filter's
+           horizontal error at slot ends), over 2 x 5 UAVs and 150 slots of random commands
   model    mec.model.b{1,256}.world_slots_per_s: channel + computing + rewards of one slot
   env      env.ideal.b{1,256}.world_slots_per_s, env.ruckig.b8.world_slots_per_s (and .workers2): whole env
            steps as the trainer drives them, random actions
@@ -25,7 +29,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-SECTIONS = ("mavlink", "flight", "model", "env", "train")
+SECTIONS = ("mavlink", "flight", "tracking", "model", "env", "train")
 
 
 def _rate(fn: Callable[[], int], min_seconds: float) -> float:
@@ -153,6 +157,34 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
     return out
 
 
+def bench_tracking(quick: bool) -> dict[str, float]:
+    from uavflight.fleet import Fleet, FleetConfig, FlightMode
+    from uavflight.limits import KinematicLimits
+
+    b, m, slots = (1, 2, 10) if quick else (2, 5, 150)
+    limits = KinematicLimits()
+    rng = np.random.default_rng(7)
+    fleet = Fleet(b, m, limits=limits, config=FleetConfig(mode=FlightMode.RUCKIG))
+    fleet.reset(rng.uniform(200, 800, (b, m, 2)), seed=7)
+    errors, altitude, estimate = [], [], []
+    for _ in range(slots):
+        flight = fleet.step(_random_commands(rng, b, m, limits.accel_max_mps2))
+        ref_xy, _, _ = flight.reference.sample(flight.times_s - flight.slot_start_s)
+        flown = flight.flown_pos_xyz_m.reshape(b * m, -1, 3)
+        errors.append(np.linalg.norm(flown[..., :2] - ref_xy, axis=-1).ravel())
+        altitude.append(np.abs(flown[..., 2] - limits.altitude_m).ravel())
+        estimate.append(np.linalg.norm(flight.pos_est_xyz_m[..., :2] - flight.pos_xyz_m[..., :2], axis=-1).ravel())
+    fleet.close()
+    err, alt, est = (np.concatenate(x) for x in (errors, altitude, estimate))
+    return {
+        "flight.ruckig.tracking_p95_m": float(np.percentile(err, 95)),
+        "flight.ruckig.tracking_max_m": float(err.max()),
+        "flight.ruckig.altitude_error_max_m": float(alt.max()),
+        "flight.ruckig.estimate_error_rms_m": float(np.sqrt(np.mean(est**2))),
+        "flight.ruckig.estimate_error_p95_m": float(np.percentile(est, 95)),
+    }
+
+
 def bench_model(seconds: float, quick: bool) -> dict[str, float]:
     from mec.channel import draw_channel_state
     from mec.heuristic import heuristic_decisions
@@ -268,11 +300,14 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     sections = args.only or list(SECTIONS)
     figures: dict[str, float] = {}
+    printed: set[str] = set()
     for section in sections:
         if section == "mavlink":
             figures.update(bench_mavlink(seconds))
         elif section == "flight":
             figures.update(bench_flight(seconds, args.quick))
+        elif section == "tracking":
+            figures.update(bench_tracking(args.quick))
         elif section == "model":
             figures.update(bench_model(seconds, args.quick))
         elif section == "env":
@@ -280,8 +315,10 @@ def main(argv: list[str] | None = None) -> int:
         elif section == "train":
             figures.update(bench_train(args.quick))
         if not args.json:
-            for key in sorted(k for k in figures if k.split(".")[0] in (section, {"model": "mec"}.get(section))):
+            prefix = {"model": "mec", "tracking": "flight"}.get(section, section)
+            for key in sorted(k for k in figures if k.split(".")[0] == prefix and k not in printed):
                 print(f"{key:<48} {figures[key]:>12.4g}", flush=True)
+                printed.add(key)
     if args.json:
         print(json.dumps(figures))
     return 0

@@ -24,6 +24,8 @@ def test_bench_quick_prints_every_section_as_json():
         "flight.ideal.uav_slots_per_s",
         "flight.ruckig.uav_slots_per_s",
         "flight.ruckig.share.mavlink",
+        "flight.ruckig.tracking_p95_m",
+        "flight.ruckig.estimate_error_rms_m",
         "mec.model.b1.world_slots_per_s",
         "env.ideal.b1.world_slots_per_s",
         "env.ruckig.b2.world_slots_per_s",

@@ -13,8 +13,6 @@ a slot's last instant belongs to that slot, so the estimate a slot ends with has
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -25,35 +23,11 @@ from uavflight.frames import ned_to_xyz, xyz_to_ned
 from uavflight.ground import GroundStation
 from uavflight.limits import KinematicLimits
 from uavflight.mavlink_links import MemoryPipe
-from uavflight.profile import JerkLimitedPlanner, SlotReference
+from uavflight.profile import JerkLimitedPlanner
+from uavflight.slot_flight import SlotFlight
 from uavflight.tlog import TlogWriter
 from uavflight.vehicle.dynamics import FlightRecord
 from uavflight.vehicle.multirotor import SimulatedMultirotors
-
-
-@dataclass(frozen=True)
-class ChainSlot:
-    """One flown slot of a chain's n UAVs, UAV-major arrays (MEC frame).
-
-    pos/vel (n, 3) true at the slot's end; pos_est/vel_est (n, 3) the filter's; energy_fly_j (n,);
-    tracking_error_max_m (n,); times_s (T,) since reset; flown_pos/flown_vel (n, T, 3); reference the
-    slot's reference; failsafe_active (n,).
-    """
-
-    pos_xyz_m: NDArray[np.float64]
-    vel_xyz_mps: NDArray[np.float64]
-    pos_est_xyz_m: NDArray[np.float64]
-    vel_est_xyz_mps: NDArray[np.float64]
-    energy_fly_j: NDArray[np.float64]
-    tracking_error_max_m: NDArray[np.float64]
-    times_s: NDArray[np.float64]
-    flown_pos_xyz_m: NDArray[np.float64]
-    flown_vel_xyz_mps: NDArray[np.float64]
-    slot_start_s: float
-    intended_xy_m: NDArray[np.float64]
-    fenced: NDArray[np.bool_]
-    reference: SlotReference
-    failsafe_active: NDArray[np.bool_]
 
 
 def whole_number(value: float, what: str) -> int:
@@ -71,6 +45,7 @@ class FlightChain:
         self,
         sysids: list[int],
         *,
+        num_uavs: int,
         limits: KinematicLimits,
         slot_s: float,
         power: RotorcraftPowerParams,
@@ -80,6 +55,9 @@ class FlightChain:
         # config is a uavflight.fleet.FleetConfig (typed loosely: fleet imports this module).
         self.sysids = list(sysids)
         self.n = len(sysids)
+        if self.n % num_uavs:
+            raise ValueError(f"{self.n} UAVs are not whole worlds of num_uavs = {num_uavs}")
+        self.num_worlds, self.num_uavs = self.n // num_uavs, num_uavs
         self.limits, self.slot_s, self.power, self.config = limits, slot_s, power, config
         self.recorder = recorder
         rate = config.vehicle.physics_rate_hz
@@ -142,8 +120,8 @@ class FlightChain:
         return self.config.start_time_us + self._step * self._dt_us
 
     # -- one slot --------------------------------------------------------------------------------------
-    def step(self, accel_cmd_xy_mps2: NDArray) -> ChainSlot:
-        """Fly one slot from commands (n, 2) m/s^2 (checked by the caller)."""
+    def step(self, accel_cmd_xy_mps2: NDArray) -> SlotFlight:
+        """Fly one slot from commands (n, 2) m/s^2 (checked by the caller); its worlds' SlotFlight."""
         ref_pos, ref_vel, ref_acc = self.planner.state
         intended = intended_position(ref_pos, ref_vel, accel_cmd_xy_mps2, self.slot_s)
         command, fenced = accel_cmd_xy_mps2, np.zeros(self.n, dtype=bool)
@@ -197,21 +175,26 @@ class FlightChain:
         tracking = np.linalg.norm(flown_pos[..., :2] - ref_xy, axis=-1).max(axis=1)
         pos, vel = self.true_state_xyz()
         pos_est, vel_est = self.known_state_xyz()
-        return ChainSlot(
-            pos_xyz_m=pos,
-            vel_xyz_mps=vel,
-            pos_est_xyz_m=pos_est,
-            vel_est_xyz_mps=vel_est,
-            energy_fly_j=energy,
-            tracking_error_max_m=tracking,
+        dyn = self.vehicles.dynamics
+
+        def bm(rows: NDArray) -> NDArray:
+            return rows.reshape(self.num_worlds, self.num_uavs, *rows.shape[1:])
+
+        return SlotFlight(
+            pos_xyz_m=bm(pos),
+            vel_xyz_mps=bm(vel),
+            pos_est_xyz_m=bm(pos_est),
+            vel_est_xyz_mps=bm(vel_est),
+            energy_fly_j=bm(energy),
+            tracking_error_max_m=bm(tracking),
             times_s=times,
-            flown_pos_xyz_m=flown_pos,
-            flown_vel_xyz_mps=flown_vel,
+            flown_pos_xyz_m=bm(flown_pos),
+            flown_vel_xyz_mps=bm(flown_vel),
             slot_start_s=t0,
-            intended_xy_m=intended,
-            fenced=fenced,
+            intended_xy_m=bm(intended),
+            fenced=bm(fenced),
             reference=ref,
-            failsafe_active=self.vehicles.dynamics.failsafe_active,
+            failsafe_active=bm(dyn.failsafe_active),
         )
 
     def _telemetry_at(self, step: int) -> None:
@@ -262,4 +245,3 @@ class FlightChain:
         for pipe in self._pipes:
             pipe.close()
         self._pipes = []
-

@@ -30,14 +30,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight import mavlink as mav
-from uavflight.chain import ChainSlot, FlightChain
+from uavflight.chain import FlightChain
 from uavflight.checks import require_enum, require_int_at_least, require_positive
 from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
 from uavflight.estimation import EstimatorParams
 from uavflight.fence import FenceMode, FenceParams, fence_ideal, intended_position
 from uavflight.frames import GeoHome
 from uavflight.limits import KinematicLimits
-from uavflight.profile import SlotReference
+from uavflight.slot_flight import SlotFlight
 from uavflight.tlog import TlogWriter
 from uavflight.vehicle.battery import BatteryParams
 from uavflight.vehicle.multirotor import TelemetryRates
@@ -99,36 +99,6 @@ class FleetConfig:
         return None if self.signing_key_file is None else mav.SigningConfig.from_key_file(self.signing_key_file)
 
 
-@dataclass(frozen=True)
-class SlotFlight:
-    """One flown slot. World-major arrays: (B, M, ...); MEC frame (x east, y north, altitude up).
-
-    pos_xyz_m, vel_xyz_mps: the true state at the slot's end. pos_est_xyz_m, vel_est_xyz_mps: what the
-    ground knows then (the filter's estimate; the truth in IDEAL mode). energy_fly_j: propulsion energy
-    of the slot. tracking_error_max_m: largest horizontal distance between flown and reference positions
-    over the slot (0 in IDEAL mode). times_s (T,): the flown samples' times since reset, with
-    flown_pos_xyz_m, flown_vel_xyz_mps (B, M, T, 3). reference: the slot's jerk-limited reference (RUCKIG
-    only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
-    would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
-    what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.fence).
-    """
-
-    pos_xyz_m: NDArray[np.float64]
-    vel_xyz_mps: NDArray[np.float64]
-    pos_est_xyz_m: NDArray[np.float64]
-    vel_est_xyz_mps: NDArray[np.float64]
-    energy_fly_j: NDArray[np.float64]
-    tracking_error_max_m: NDArray[np.float64]
-    times_s: NDArray[np.float64]
-    flown_pos_xyz_m: NDArray[np.float64]
-    flown_vel_xyz_mps: NDArray[np.float64]
-    slot_start_s: float
-    intended_xy_m: NDArray[np.float64]
-    fenced: NDArray[np.bool_]
-    reference: SlotReference | None = None
-    failsafe_active: NDArray[np.bool_] | None = None
-
-
 class Fleet:
     """B x M UAVs (see the module docstring).
 
@@ -177,13 +147,12 @@ class Fleet:
         if recorder is not None and workers > 1:
             raise ValueError("a tlog recorder records one process's links: use FleetConfig.workers = 1")
         world_chunks = np.array_split(np.arange(self.num_worlds), workers)
-        self._rows = [
-            np.arange(chunk[0] * self.num_uavs, (chunk[-1] + 1) * self.num_uavs) for chunk in world_chunks
-        ]
+        self._rows = [np.arange(chunk[0] * self.num_uavs, (chunk[-1] + 1) * self.num_uavs) for chunk in world_chunks]
         self.sysids = [m + 1 for _ in range(self.num_worlds) for m in range(self.num_uavs)]
         args = [
             {
                 "sysids": [self.sysids[i] for i in rows],
+                "num_uavs": self.num_uavs,
                 "limits": self.limits,
                 "slot_s": self.slot_s,
                 "power": self.power,
@@ -335,28 +304,13 @@ class Fleet:
             fenced=self._bm(fenced),
         )
 
-    def _merge(self, parts: list[ChainSlot]) -> SlotFlight:
-        def cat(name: str) -> NDArray:
-            return np.concatenate([getattr(p, name) for p in parts])
-
-        self._pos, self._vel = cat("pos_xyz_m"), cat("vel_xyz_mps")
-        self._pos_known, self._vel_known = cat("pos_est_xyz_m"), cat("vel_est_xyz_mps")
-        return SlotFlight(
-            pos_xyz_m=self._bm(self._pos.copy()),
-            vel_xyz_mps=self._bm(self._vel.copy()),
-            pos_est_xyz_m=self._bm(self._pos_known.copy()),
-            vel_est_xyz_mps=self._bm(self._vel_known.copy()),
-            energy_fly_j=self._bm(cat("energy_fly_j")),
-            tracking_error_max_m=self._bm(cat("tracking_error_max_m")),
-            times_s=parts[0].times_s,
-            flown_pos_xyz_m=self._bm(cat("flown_pos_xyz_m")),
-            flown_vel_xyz_mps=self._bm(cat("flown_vel_xyz_mps")),
-            slot_start_s=parts[0].slot_start_s,
-            intended_xy_m=self._bm(cat("intended_xy_m")),
-            fenced=self._bm(cat("fenced")),
-            reference=SlotReference.concatenate([p.reference for p in parts]),
-            failsafe_active=self._bm(cat("failsafe_active")),
-        )
+    def _merge(self, parts: list[SlotFlight]) -> SlotFlight:
+        flight = SlotFlight.concatenate(parts)
+        n = self.n
+        self._pos, self._vel = flight.pos_xyz_m.reshape(n, 3), flight.vel_xyz_mps.reshape(n, 3)
+        self._pos_known = flight.pos_est_xyz_m.reshape(n, 3)
+        self._vel_known = flight.vel_est_xyz_mps.reshape(n, 3)
+        return flight
 
     # -- MAVLink extras --------------------------------------------------------------------------------
     def send_named_values(self, values: dict[str, NDArray]) -> None:

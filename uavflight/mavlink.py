@@ -454,6 +454,32 @@ def addressed_to(msg: Any, sysid: int) -> bool:
 # Builders
 
 
+def _pos_vel_acc(name: str, pos_ned_m: Any, vel_ned_mps: Any, acc_ned_mps2: Any) -> tuple[float, ...]:
+    """The nine numbers of a position + velocity + acceleration target, each fitting float32."""
+    try:
+        x, y, z = pos_ned_m
+        vx, vy, vz = vel_ned_mps
+        ax, ay, az = acc_ned_mps2
+    except (TypeError, ValueError):
+        raise _vectors_error(
+            name, pos_ned_m=pos_ned_m, vel_ned_mps=vel_ned_mps, acc_ned_mps2=acc_ned_mps2
+        ) from None
+    f = _F32_MAX
+    if not (
+        -f <= x <= f
+        and -f <= y <= f
+        and -f <= z <= f
+        and -f <= vx <= f
+        and -f <= vy <= f
+        and -f <= vz <= f
+        and -f <= ax <= f
+        and -f <= ay <= f
+        and -f <= az <= f
+    ):
+        _f32_error(name, _POS_VEL_ACC_FIELDS, (x, y, z, vx, vy, vz, ax, ay, az))
+    return x, y, z, vx, vy, vz, ax, ay, az
+
+
 def setpoint_local_ned(
     target_sysid: int,
     time_boot_ms: int,
@@ -473,14 +499,7 @@ def setpoint_local_ned(
     place and returned instead of a new one.
     """
     name = "SET_POSITION_TARGET_LOCAL_NED"
-    try:
-        x, y, z = pos_ned_m
-        vx, vy, vz = vel_ned_mps
-        ax, ay, az = acc_ned_mps2
-    except (TypeError, ValueError):
-        raise _vectors_error(
-            name, pos_ned_m=pos_ned_m, vel_ned_mps=vel_ned_mps, acc_ned_mps2=acc_ned_mps2
-        ) from None
+    x, y, z, vx, vy, vz, ax, ay, az = _pos_vel_acc(name, pos_ned_m, vel_ned_mps, acc_ned_mps2)
     if not (type(time_boot_ms) is int and 0 <= time_boot_ms <= _U32_MAX):
         time_boot_ms = _uint(name, "time_boot_ms", time_boot_ms, _U32_MAX)
     if not (
@@ -492,19 +511,6 @@ def setpoint_local_ned(
         and type_mask & ~_TYPE_MASK_ALL_BITS == 0
     ):
         _check_setpoint_ids(name, target_sysid, target_compid, type_mask)
-    f = _F32_MAX
-    if not (
-        -f <= x <= f
-        and -f <= y <= f
-        and -f <= z <= f
-        and -f <= vx <= f
-        and -f <= vy <= f
-        and -f <= vz <= f
-        and -f <= ax <= f
-        and -f <= ay <= f
-        and -f <= az <= f
-    ):
-        _f32_error(name, _POS_VEL_ACC_FIELDS, (x, y, z, vx, vy, vz, ax, ay, az))
     if into is None:
         return _SetpointMsg(
             time_boot_ms, target_sysid, target_compid, MAV_FRAME_LOCAL_NED, type_mask,
@@ -536,31 +542,11 @@ def position_target_local_ned(
     """POSITION_TARGET_LOCAL_NED: the vehicle's echo of the setpoint it is flying (fields and units as
     in setpoint_local_ned)."""
     name = "POSITION_TARGET_LOCAL_NED"
-    try:
-        x, y, z = pos_ned_m
-        vx, vy, vz = vel_ned_mps
-        ax, ay, az = acc_ned_mps2
-    except (TypeError, ValueError):
-        raise _vectors_error(
-            name, pos_ned_m=pos_ned_m, vel_ned_mps=vel_ned_mps, acc_ned_mps2=acc_ned_mps2
-        ) from None
+    x, y, z, vx, vy, vz, ax, ay, az = _pos_vel_acc(name, pos_ned_m, vel_ned_mps, acc_ned_mps2)
     if not (type(time_boot_ms) is int and 0 <= time_boot_ms <= _U32_MAX):
         time_boot_ms = _uint(name, "time_boot_ms", time_boot_ms, _U32_MAX)
     if not (type(type_mask) is int and type_mask & ~_TYPE_MASK_ALL_BITS == 0):
         _check_setpoint_ids(name, 0, 0, type_mask)
-    f = _F32_MAX
-    if not (
-        -f <= x <= f
-        and -f <= y <= f
-        and -f <= z <= f
-        and -f <= vx <= f
-        and -f <= vy <= f
-        and -f <= vz <= f
-        and -f <= ax <= f
-        and -f <= ay <= f
-        and -f <= az <= f
-    ):
-        _f32_error(name, _POS_VEL_ACC_FIELDS, (x, y, z, vx, vy, vz, ax, ay, az))
     if into is None:
         return _PositionTargetMsg(
             time_boot_ms, MAV_FRAME_LOCAL_NED, type_mask, x, y, z, vx, vy, vz, ax, ay, az, 0.0, 0.0

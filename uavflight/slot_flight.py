@@ -1,0 +1,53 @@
+"""One flown slot of a group of worlds: what the fleet (and each of its flight chains) returns."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uavflight.profile import SlotReference
+
+
+@dataclass(frozen=True)
+class SlotFlight:
+    """One flown slot. World-major arrays: (B, M, ...); MEC frame (x east, y north, altitude up).
+
+    pos_xyz_m, vel_xyz_mps: the true state at the slot's end. pos_est_xyz_m, vel_est_xyz_mps: what the
+    ground knows then (the filter's estimate; the truth in IDEAL mode). energy_fly_j: propulsion energy
+    of the slot. tracking_error_max_m: largest horizontal distance between flown and reference positions
+    over the slot (0 in IDEAL mode). times_s (T,): the flown samples' times since reset, with
+    flown_pos_xyz_m, flown_vel_xyz_mps (B, M, T, 3). reference: the slot's jerk-limited reference (RUCKIG
+    only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
+    would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
+    what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.fence).
+    """
+
+    pos_xyz_m: NDArray[np.float64]
+    vel_xyz_mps: NDArray[np.float64]
+    pos_est_xyz_m: NDArray[np.float64]
+    vel_est_xyz_mps: NDArray[np.float64]
+    energy_fly_j: NDArray[np.float64]
+    tracking_error_max_m: NDArray[np.float64]
+    times_s: NDArray[np.float64]
+    flown_pos_xyz_m: NDArray[np.float64]
+    flown_vel_xyz_mps: NDArray[np.float64]
+    slot_start_s: float
+    intended_xy_m: NDArray[np.float64]
+    fenced: NDArray[np.bool_]
+    reference: SlotReference | None = None
+    failsafe_active: NDArray[np.bool_] | None = None
+
+    @classmethod
+    def concatenate(cls, parts: list[SlotFlight]) -> SlotFlight:
+        """The slots of consecutive world groups flown together, as one (worlds in the order given)."""
+        shared = {"times_s", "slot_start_s", "reference"}
+        joined = {
+            f.name: np.concatenate([getattr(p, f.name) for p in parts])
+            for f in dataclasses.fields(cls)
+            if f.name not in shared and getattr(parts[0], f.name) is not None
+        }
+        reference = None if parts[0].reference is None else SlotReference.concatenate([p.reference for p in parts])
+        return cls(times_s=parts[0].times_s, slot_start_s=parts[0].slot_start_s, reference=reference, **joined)
