@@ -16,12 +16,15 @@ def open_atomic(path: Path) -> Iterator[BinaryIO]:
 
     The data goes to a temporary file in the same directory (so the final rename cannot cross file
     systems), is flushed and fsynced, and is renamed over the target; on an exception the temporary
-    file is removed and the target is untouched.
+    file is removed and the target is untouched. The file gets the permissions a plain open() would
+    give it (0o666 less the umask), not mkstemp's owner-only 0o600: an exported mission is opened by
+    ground-station tools that may run as another user.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as handle:
             yield handle
             handle.flush()
@@ -31,6 +34,13 @@ def open_atomic(path: Path) -> Iterator[BinaryIO]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    """The process umask (the only portable way to read it is to set it and put it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
