@@ -47,28 +47,14 @@ import numpy as np
 from pettingzoo import AECEnv
 from pettingzoo.utils import AgentSelector
 
-from mec.core import EnvConfig, StepResult
+from mec.core import StepResult
 from mec.env_views import MecView, agent_infos
-from uavflight.fleet import FlightMode
 
 
 class MecAECEnv(MecView, AECEnv):
     """The AEC view (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"name": "uavmec_aec_v0", "render_modes": [], "is_parallelizable": False}
-
-    def __init__(
-        self,
-        *,
-        config: EnvConfig | None = None,
-        flight: FlightMode | str | None = None,
-        num_ues: int | None = None,
-        num_uavs: int | None = None,
-        render_mode: str | None = None,
-    ) -> None:
-        super().__init__()
-        self._build(config, flight, num_ues, num_uavs, render_mode)
-        self._index = {name: i for i, name in enumerate(self._ues)} | {name: i for i, name in enumerate(self._uavs)}
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> None:
         self.core.reset(seed)

@@ -24,27 +24,13 @@ from typing import Any, ClassVar
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from mec.core import EnvConfig, StepResult
 from mec.env_views import MecView, agent_infos
-from uavflight.fleet import FlightMode
 
 
 class MecParallelEnv(MecView, ParallelEnv):
     """The parallel view (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"name": "uavmec_parallel_v0", "render_modes": []}
-
-    def __init__(
-        self,
-        *,
-        config: EnvConfig | None = None,
-        flight: FlightMode | str | None = None,
-        num_ues: int | None = None,
-        num_uavs: int | None = None,
-        render_mode: str | None = None,
-    ) -> None:
-        self._build(config, flight, num_ues, num_uavs, render_mode)
-        self.last_result: StepResult | None = None
 
     def _observations(self) -> dict[str, np.ndarray]:
         ue = self.core.ue_observations()[0]

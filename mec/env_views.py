@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces as gym_spaces
 
-from mec.core import EnvConfig, MecCore
+from mec.core import EnvConfig, MecCore, StepResult
 from mec.episode_stats import EpisodeSummary, SlotInfo
 from mec.params import SystemParams
 from mec.spaces import Layout
@@ -109,13 +109,14 @@ class MecView:
     Mixed in before AECEnv / ParallelEnv, so that its methods are the ones PettingZoo calls.
     """
 
-    def _build(
+    def __init__(
         self,
-        config: EnvConfig | None,
-        flight: FlightMode | str | None,
-        num_ues: int | None,
-        num_uavs: int | None,
-        render_mode: str | None,
+        *,
+        config: EnvConfig | None = None,
+        flight: FlightMode | str | None = None,
+        num_ues: int | None = None,
+        num_uavs: int | None = None,
+        render_mode: str | None = None,
     ) -> None:
         check_render_mode(render_mode)
         self.render_mode = render_mode
@@ -124,6 +125,8 @@ class MecView:
         self._ues, self._uavs = agent_names(self.layout)
         self.possible_agents = self._ues + self._uavs
         self.agents: list[str] = []
+        self._index = {name: i for i, name in enumerate(self._ues)} | {name: i for i, name in enumerate(self._uavs)}
+        self.last_result: StepResult | None = None
 
     @functools.cache  # noqa: B019 -- PettingZoo wants the same space object per agent
     def observation_space(self, agent: str) -> gym_spaces.Box:
