@@ -40,7 +40,9 @@ def _ratio(num: NDArray[np.float64], den: NDArray[np.float64]) -> NDArray[np.flo
     if num.shape != den.shape:
         num, den = np.broadcast_arrays(num, den)
     out = np.full(num.shape, np.inf)
-    np.divide(num, den, out=out, where=den > 0)
+    # A positive amount over a subnormal speed overflows to +inf, which is the answer (as over 0).
+    with np.errstate(over="ignore"):
+        np.divide(num, den, out=out, where=den > 0)
     np.copyto(out, 0.0, where=num == 0)
     return out
 

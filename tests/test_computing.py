@@ -400,3 +400,10 @@ def test_planned_and_realised_costs_refuse_bad_input_by_name() -> None:
             planned_and_realised_costs(**bad, params=P)
     with pytest.raises(ValueError, match="rho"):
         planned_and_realised_costs(**dict(args, rho=np.array([[0.5, 1.5]])), params=P)
+
+
+def test_work_over_a_subnormal_speed_is_infinite_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = work_time_s(np.array([1e10, 0.0]), np.array([1e-310, 1e-310]))
+    assert t[0] == np.inf and t[1] == 0.0
