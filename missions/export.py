@@ -394,6 +394,7 @@ def _home(text: str) -> GeoHome:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    scenario = EnvConfig().params.scenario
     p = argparse.ArgumentParser(prog="python -m missions.export", description=__doc__.split("\n\n")[0])
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--checkpoint", type=Path, help="a trained checkpoint (rl.train's checkpoint.pt)")
@@ -409,9 +410,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="ruckig (the flight chain, default) or ideal (the paper's kinematics, stream synthesised)",
     )
     p.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
-    p.add_argument("--ues", type=_count, help="number of UEs K (default 20, or the checkpoint's)")
-    p.add_argument("--uavs", type=_count, help="number of UAVs M (default 5, or the checkpoint's)")
-    p.add_argument("--slots", type=_count, help="slots N of the episode (default 200, or the checkpoint's)")
+    p.add_argument("--ues", type=_count, help=f"number of UEs K (default {scenario.num_ues}, or the checkpoint's)")
+    p.add_argument("--uavs", type=_count, help=f"number of UAVs M (default {scenario.num_uavs}, or the checkpoint's)")
+    p.add_argument(
+        "--slots", type=_count, help=f"slots N of the episode (default {scenario.num_slots}, or the checkpoint's)"
+    )
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the region's origin (default ArduPilot SITL's CMAC)")
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (one passphrase line)")
     p.add_argument("--out", type=Path, required=True, help="the tlog to write")

@@ -234,15 +234,15 @@ def validate_tlog(
 # --------------------------------------------------------------------------------------------------
 # The command line
 
-#: option -> KinematicLimits field
+#: option -> (KinematicLimits field, what it is); the help shows the field's default
 _LIMIT_OPTIONS = {
-    "v_max": "speed_max_mps",
-    "a_max": "accel_max_mps2",
-    "j_max": "jerk_max_mps3",
-    "d_min": "separation_min_m",
-    "region": "region_size_m",
-    "altitude": "altitude_m",
-    "altitude_tol": "altitude_tolerance_m",
+    "v_max": ("speed_max_mps", "speed limit v_max, m/s"),
+    "a_max": ("accel_max_mps2", "acceleration limit a_max, m/s^2"),
+    "j_max": ("jerk_max_mps3", "jerk limit j_max, m/s^3"),
+    "d_min": ("separation_min_m", "separation d_min, m"),
+    "region": ("region_size_m", "side X of the square region [0, X]^2, m"),
+    "altitude": ("altitude_m", "flight altitude H above home, m"),
+    "altitude_tol": ("altitude_tolerance_m", "altitude tolerance, m"),
 }
 
 
@@ -251,13 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("tlog", type=Path, help="the tlog to check")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--limits", type=Path, help="JSON of KinematicLimits fields, or an export summary (its 'limits')")
-    p.add_argument("--v-max", type=float, help="speed limit v_max, m/s (default 20)")
-    p.add_argument("--a-max", type=float, help="acceleration limit a_max, m/s^2 (default 5)")
-    p.add_argument("--j-max", type=float, help="jerk limit j_max, m/s^3 (default 5)")
-    p.add_argument("--d-min", type=float, help="separation d_min, m (default 50)")
-    p.add_argument("--region", type=float, help="side X of the square region [0, X]^2, m (default 1000)")
-    p.add_argument("--altitude", type=float, help="flight altitude H above home, m (default 200)")
-    p.add_argument("--altitude-tol", type=float, help="altitude tolerance, m (default 3)")
+    default = KinematicLimits()
+    for option, (field, what) in _LIMIT_OPTIONS.items():
+        value = getattr(default, field)
+        p.add_argument(f"--{option.replace('_', '-')}", type=float, help=f"{what} (default {value:g})")
     p.add_argument("--signing-key", type=Path, help="check every frame's MAVLink 2 signature with this key file")
     return p
 
@@ -276,7 +273,9 @@ def limits_from_args(args: argparse.Namespace) -> KinematicLimits:
             data = data["limits"]
         limits = from_jsonable(KinematicLimits, data, f"--limits {args.limits}")
     changes = {
-        name: getattr(args, option) for option, name in _LIMIT_OPTIONS.items() if getattr(args, option) is not None
+        field: getattr(args, option)
+        for option, (field, _) in _LIMIT_OPTIONS.items()
+        if getattr(args, option) is not None
     }
     return dataclasses.replace(limits, **changes) if changes else limits
 

@@ -23,14 +23,15 @@ from uavflight.fleet import FlightMode
 
 
 def build_parser() -> argparse.ArgumentParser:
+    scenario = EnvConfig().params.scenario
     p = argparse.ArgumentParser(prog="python -m rl.evaluate", description=__doc__.split("\n\n")[0])
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", type=Path, help="a checkpoint.pt of python -m rl.train")
     source.add_argument("--policy", choices=[b.value for b in Baseline], help="a baseline instead")
     p.add_argument("--episodes", type=int, default=10, help="episodes (worlds of one batched episode), default 10")
     p.add_argument("--flight", choices=[f.value for f in FlightMode], help="flight mode (default: the checkpoint's)")
-    p.add_argument("--ues", type=int, help="K for a baseline (default 20)")
-    p.add_argument("--uavs", type=int, help="M for a baseline (default 5)")
+    p.add_argument("--ues", type=int, help=f"K for a baseline (default {scenario.num_ues})")
+    p.add_argument("--uavs", type=int, help=f"M for a baseline (default {scenario.num_uavs})")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation worlds (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p

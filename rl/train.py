@@ -22,17 +22,32 @@ from uavflight.fleet import FlightMode
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # Every option left out keeps TrainConfig's default; the help shows it from there.
+    default = TrainConfig()
+    scenario = default.env.params.scenario
     p = argparse.ArgumentParser(prog="python -m rl.train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--algo", choices=[a.value for a in Algo], help="bmappo (Beta, default) or mappo (Gaussian)")
-    p.add_argument("--flight", choices=[f.value for f in FlightMode], help="ideal (default, the paper's) or ruckig")
-    p.add_argument("--episodes", type=int, help="training episodes in all (default 300)")
-    p.add_argument("--episode-length", type=int, help="slots per episode (default 200)")
-    p.add_argument("--n-envs", type=int, help="worlds stepped together (default 4)")
-    p.add_argument("--ues", type=int, help="number of UEs K (default 20)")
-    p.add_argument("--uavs", type=int, help="number of UAVs M (default 5)")
-    p.add_argument("--seed", type=int, help="seed (default 0)")
-    p.add_argument("--device", choices=[d.value for d in Device], help="cpu (default) or cuda")
-    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes at the end (default 10)")
+    p.add_argument(
+        "--algo",
+        choices=[a.value for a in Algo],
+        help=f"bmappo (Beta) or mappo (Gaussian); default {default.algo.value}",
+    )
+    p.add_argument(
+        "--flight",
+        choices=[f.value for f in FlightMode],
+        help=f"ideal (the paper's kinematics) or ruckig; default {default.env.flight.value}",
+    )
+    p.add_argument("--episodes", type=int, help=f"training episodes in all (default {default.episodes})")
+    p.add_argument("--episode-length", type=int, help=f"slots per episode (default {scenario.num_slots})")
+    p.add_argument("--n-envs", type=int, help=f"worlds stepped together (default {default.n_envs})")
+    p.add_argument("--ues", type=int, help=f"number of UEs K (default {scenario.num_ues})")
+    p.add_argument("--uavs", type=int, help=f"number of UAVs M (default {scenario.num_uavs})")
+    p.add_argument("--seed", type=int, help=f"seed (default {default.seed})")
+    p.add_argument("--device", choices=[d.value for d in Device], help=f"cpu or cuda; default {default.device.value}")
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        help=f"deterministic evaluation episodes at the end (default {default.eval_episodes})",
+    )
     p.add_argument("--config", type=Path, help="JSON TrainConfig to start from (e.g. a run's config.json)")
     p.add_argument(
         "--set", action="append", default=[], metavar="PATH=VALUE", help="override any config field (repeatable)"
