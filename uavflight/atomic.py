@@ -37,7 +37,12 @@ def open_atomic(path: Path) -> Iterator[BinaryIO]:
 
 
 def _umask() -> int:
-    """The process umask (the only portable way to read it is to set it and put it back)."""
+    """The process umask. Linux reports it in /proc/self/status; elsewhere the only way to read it is to
+    set it and put it back, which another thread creating a file in between would see."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
