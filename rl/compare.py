@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mec.core import MecCore
+from mec.core import EnvConfig, MecCore
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig
 from rl.rollout import run_episode
@@ -34,7 +34,8 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
     if not config_path.is_file() or not metrics_path.is_file():
         raise ValueError(f"{run}: not a run folder (needs {CONFIG} and {METRICS})")
     config = TrainConfig.from_json(config_path.read_text())
-    rows = list(csv.DictReader(metrics_path.open()))
+    with metrics_path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
     if len(rows) < last:
         raise ValueError(f"{run}: {len(rows)} episodes in {METRICS}, fewer than --last {last}")
     tail = rows[-last:]
@@ -42,10 +43,28 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
     return f"{config.algo.value}/{config.env.flight.value}", figures, config
 
 
-def baseline_figures(config: TrainConfig, baseline: Baseline, episodes: int, seeds: int) -> list[dict[str, float]]:
-    env = config.env
-    if config.env.fleet.workers > 1:
-        env = dataclasses.replace(env, fleet=dataclasses.replace(env.fleet, workers=1))
+def _baseline_env(config: TrainConfig) -> EnvConfig:
+    """The run's environment as the baselines are evaluated in it (one in-process fleet: same numbers)."""
+    return dataclasses.replace(config.env, fleet=dataclasses.replace(config.env.fleet, workers=1))
+
+
+def baseline_envs(runs: list[Path], configs: list[TrainConfig]) -> dict[str, EnvConfig]:
+    """One environment per flight mode among the runs; runs of one flight mode on different scenarios
+    are refused, since one baseline row could not stand for both."""
+    envs: dict[str, tuple[Path, EnvConfig]] = {}
+    for run, config in zip(runs, configs, strict=True):
+        env = _baseline_env(config)
+        flight = env.flight.value
+        if flight in envs and envs[flight][1] != env:
+            raise ValueError(
+                f"{run} and {envs[flight][0]}: {flight} runs on different environments; compare them apart "
+                "or without --baselines"
+            )
+        envs.setdefault(flight, (run, env))
+    return {flight: env for flight, (_, env) in envs.items()}
+
+
+def baseline_figures(env: EnvConfig, baseline: Baseline, episodes: int, seeds: int) -> list[dict[str, float]]:
     out = []
     for seed in range(seeds):
         core = MecCore(env, num_worlds=episodes)
@@ -86,14 +105,13 @@ def main(argv: list[str] | None = None) -> int:
             name, figures, config = run_figures(run, args.last)
             groups[name].append(figures)
             configs.append(config)
+        envs = baseline_envs(args.runs, configs) if args.baselines else {}
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.baselines:
-        config = configs[0]
-        flight = config.env.flight.value
+    for flight, env in envs.items():
         for baseline in Baseline:
-            groups[f"{baseline.value}/{flight}"] = baseline_figures(config, baseline, args.baseline_episodes, 3)
+            groups[f"{baseline.value}/{flight}"] = baseline_figures(env, baseline, args.baseline_episodes, 3)
     if args.json:
         print(json.dumps(groups))
     else:

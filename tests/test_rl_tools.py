@@ -68,3 +68,8 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
     assert "| bmappo/ideal | 2 |" in proc.stdout
     proc = run_cli("rl.compare", str(tmp_path), "--last", "2")
     assert proc.returncode == 2 and "not a run folder" in proc.stderr
+    # One baseline row per flight mode cannot stand for two scenarios: refused, naming the runs.
+    other = config_from_args(build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1"]))
+    Trainer(other, tmp_path / "run_k3", progress=False).run()
+    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_k3"), "--last", "2", "--baselines")
+    assert proc.returncode == 2 and "different environments" in proc.stderr and "run_k3" in proc.stderr
