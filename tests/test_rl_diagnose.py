@@ -1,0 +1,73 @@
+"""rl.diagnose: the behaviour figures, the counterfactual overrides, and its command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from rl import diagnose, evaluate, train
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    argv = ["--episodes", "2", "--n-envs", "1", "--episode-length", "10", "--ues", "6", "--uavs", "2"]
+    argv += ["--out", str(out), "--no-progress", "--eval-episodes", "1", "--flight", "ideal"]
+    assert train.main(argv) == 0
+    return out / "checkpoint.pt"
+
+
+def test_split_min_ratio_by_hand():
+    association = np.array([[0, 0, 1, 1, 1, 0]])
+    split = np.zeros((1, 3, 6))
+    split[0, 0] = [1.0, 3.0, 9.0, 9.0, 9.0, 2.0]  # UAV 0 serves 0, 1, 5: weights 1, 3, 2 -> 3 * 1/6
+    split[0, 1] = [0.0, 0.0, 2.0, 2.0, 2.0, 0.0]  # UAV 1 serves 2, 3, 4 equally -> 1
+    split[0, 2] = 5.0  # UAV 2 serves nobody: not counted
+    assert diagnose.split_min_ratio(association, split) == pytest.approx([0.5, 1.0])
+    starved = np.zeros((1, 2, 3))
+    assert diagnose.split_min_ratio(np.array([[0, 0, 1]]), starved).tolist() == [0.0]  # UAV 1 serves one: not counted
+
+
+def test_every_override_does_what_it_says(checkpoint, capsys):
+    assert diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "2", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert list(rows) == [o.value for o in diagnose.Override]
+    assert rows["nearest"]["nearest_share"] == 1.0 and rows["both"]["nearest_share"] == 1.0
+    assert rows["local"]["local_share"] == 1.0 and rows["local"]["rho_mean"] == 0.0
+    for name in ("full_cpu", "both"):
+        assert rows[name]["cpu_share_mean"] == 1.0 and rows[name]["cpu_split_min_ratio"] == pytest.approx(1.0)
+    # With the defaults no task fits the deadline locally (mec.heuristic), so no deadline is met.
+    assert rows["local"]["deadline_met_wc"] == 0.0
+    policy = rows["policy"]
+    assert 0.0 <= policy["nearest_share"] <= 1.0 and 0.0 < policy["cpu_share_mean"] < 1.0
+    assert policy["episodes"] == 2
+
+
+def test_the_deterministic_policy_row_is_rl_evaluate(checkpoint, capsys):
+    assert diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "2", "--deterministic", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out)["policy"]
+    assert evaluate.main(["--checkpoint", str(checkpoint), "--episodes", "2", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    for key in ("weighted_energy_j", "ue_reward", "uav_reward", "deadline_met_wc", "collisions"):
+        assert row[key] == pytest.approx(figures[key], rel=1e-12), key
+
+
+def test_the_table_names_every_row_and_figure(checkpoint, capsys):
+    assert diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "1", "--flight", "ruckig"]) == 0
+    table = capsys.readouterr().out
+    header = table.splitlines()[0].split()
+    assert header == [o.value for o in diagnose.Override]
+    assert all(key in table for key in diagnose.ROW_KEYS)
+
+
+def test_bad_input_is_refused(checkpoint, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "0"])
+    assert exc.value.code == 2 and "episodes = 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        diagnose.main(["--checkpoint", str(checkpoint), "--seed", "-1"])
+    assert "seed = -1" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert diagnose.main(["--checkpoint", str(bad)]) == 2
+    assert "checkpoint" in capsys.readouterr().err
