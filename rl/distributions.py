@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from enum import Enum
+from typing import ClassVar
 
 import torch
 from torch import nn
@@ -77,3 +78,71 @@ class GaussianHead(nn.Module):
     @staticmethod
     def mode(dist: Distribution) -> torch.Tensor:
         return dist.mean
+
+
+_NO_SHAPE = torch.Size()
+
+
+class AssociationThenPartition(Distribution):
+    """The UE action (M association scores, then rho_hat) with rho_hat drawn after the association.
+
+    The scores are independent per UAV (Beta or Normal, as the head's distribution); the UAV they pick is
+    their argmax, taken after clamping to [0, 1] exactly as the environment clips and picks (ties go to
+    the lower index in both). rho_hat is then drawn from the distribution of THAT UAV's branch: rho_dist
+    holds one per UAV (batch (..., M)) and the action's argmax selects it. So the partition can depend on
+    the UAV the sampled scores chose (its distance, say), which independent action dimensions cannot.
+
+    log_prob(a) = sum_m log p_m(a_m) + log q_{argmax a}(a_M): exact, since the argmax is a function of the
+    stored scores. entropy() = sum_m H(p_m) + mean_m H(q_m): the scores' entropy is exact; the partition's
+    is its average over the UAVs (the exact term would weigh them by the argmax's probabilities, which
+    have no closed form), a regulariser like the other heads' entropy bonus.
+    """
+
+    arg_constraints: ClassVar[dict] = {}
+    has_rsample = False
+
+    def __init__(self, score_dist: Beta | Normal, rho_dist: Beta | Normal) -> None:
+        if score_dist.batch_shape != rho_dist.batch_shape:
+            raise ValueError(
+                f"score and rho distributions must have one batch shape (..., M): "
+                f"{tuple(score_dist.batch_shape)} != {tuple(rho_dist.batch_shape)}"
+            )
+        self.score_dist, self.rho_dist = score_dist, rho_dist
+        m = score_dist.batch_shape[-1]
+        super().__init__(score_dist.batch_shape[:-1], torch.Size((m + 1,)), validate_args=False)
+
+    def chosen(self, scores: torch.Tensor) -> torch.Tensor:
+        """The UAV index (...,) that scores (..., M) pick in the environment."""
+        return scores.clamp(0.0, 1.0).argmax(dim=-1)
+
+    def rho_at(self, index: torch.Tensor) -> Beta | Normal:
+        """The partition's distribution of the UAV branch `index` (...,)."""
+        d = self.rho_dist
+
+        def pick(t: torch.Tensor) -> torch.Tensor:
+            return t.gather(-1, index.unsqueeze(-1)).squeeze(-1)
+
+        if isinstance(d, Beta):
+            return Beta(pick(d.concentration1), pick(d.concentration0), validate_args=False)
+        return Normal(pick(d.loc), pick(d.scale), validate_args=False)
+
+    def sample(self, sample_shape: torch.Size = _NO_SHAPE) -> torch.Tensor:
+        with torch.no_grad():
+            scores = self.score_dist.sample(sample_shape)
+            # A draw from every branch, then the chosen one's: independent of the scores, so distributed
+            # as a draw from the chosen branch alone, without gathering parameters first.
+            rho = self.rho_dist.sample(sample_shape).gather(-1, self.chosen(scores).unsqueeze(-1))
+            return torch.cat((scores, rho), dim=-1)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        scores, rho = value[..., :-1], value[..., -1]
+        return self.score_dist.log_prob(scores).sum(-1) + self.rho_at(self.chosen(scores)).log_prob(rho)
+
+    def entropy(self) -> torch.Tensor:
+        return self.score_dist.entropy().sum(-1) + self.rho_dist.entropy().mean(-1)
+
+    @property
+    def mean(self) -> torch.Tensor:
+        """The deterministic action: the scores' means, then the mean rho of the UAV they pick."""
+        scores = self.score_dist.mean
+        return torch.cat((scores, self.rho_at(self.chosen(scores)).mean.unsqueeze(-1)), dim=-1)

@@ -15,9 +15,9 @@ import torch
 from torch import nn
 
 from rl.distributions import PolicyDistribution
-from rl.networks import Actor, Critic
+from rl.networks import Actor, Critic, UeActorKind
 from rl.normalization import ValueNorm
-from uavflight.checks import require_in_range, require_int_at_least, require_positive
+from uavflight.checks import require_enum, require_in_range, require_int_at_least, require_positive
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,9 @@ class MappoConfig:
     critic_hidden: tuple[int, ...] = (128, 128)
     gaussian_init_std: float = 0.3
     reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
+    # The UE actor: the MLP (default, the paper's form: independent dimensions) or the per-UAV branches with
+    # rho drawn after the association (rl.networks.AutoregressiveUeActor; README "Training results").
+    ue_actor: UeActorKind = UeActorKind.MLP
 
     def __post_init__(self) -> None:
         require_positive(
@@ -54,6 +57,7 @@ class MappoConfig:
                 "reward_clip",
             ),
         )
+        require_enum(self, "ue_actor", UeActorKind)
         require_in_range(self, "gamma", 0.0, 1.0)
         require_in_range(self, "gae_lambda", 0.0, 1.0)
         require_in_range(self, "entropy_coef", 0.0, 1.0)
@@ -113,11 +117,15 @@ class MappoGroup(nn.Module):
         hidden: tuple[int, ...],
         distribution: PolicyDistribution,
         config: MappoConfig,
+        actor: nn.Module | None = None,
     ) -> None:
+        """actor: a prebuilt actor (the UE group's AutoregressiveUeActor); default Actor(obs_dim, ...)."""
         super().__init__()
         self.config = config
         self.num_agents = num_agents
-        self.actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
+        if actor is None:
+            actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
+        self.actor = actor
         self.critic = Critic(state_dim, num_agents, config.critic_hidden)
         self.value_norm = ValueNorm()
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, eps=1e-5)

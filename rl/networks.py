@@ -9,12 +9,23 @@ except the Gaussian mean's, which starts at 0.5, the centre of the [0, 1] box th
 from __future__ import annotations
 
 import math
+from enum import Enum
 
 import torch
 from torch import nn
-from torch.distributions import Distribution
+from torch.distributions import Beta, Distribution, Normal
 
-from rl.distributions import BetaHead, GaussianHead, PolicyDistribution
+from rl.distributions import AssociationThenPartition, BetaHead, GaussianHead, PolicyDistribution
+
+#: Region-normalised UE-to-UAV offsets are ~0.1-0.7; scaled so the per-UAV branch's tanh layers see O(1).
+OFFSET_SCALE = 4.0
+
+
+class UeActorKind(Enum):
+    """The UE group's actor: the MLP of every group, or the per-UAV autoregressive one (its docstring)."""
+
+    MLP = "mlp"
+    AUTOREGRESSIVE = "autoregressive"
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
@@ -61,6 +72,91 @@ class Actor(nn.Module):
 
     def mode(self, dist: Distribution) -> torch.Tensor:
         return self.head.mode(dist)
+
+
+class AutoregressiveUeActor(nn.Module):
+    """UE observation -> AssociationThenPartition: a branch per UAV, shared over the UAVs, scores it and
+    holds the partition the UE would use with it.
+
+    The observation is the UE's of mec.spaces (id K, UAV positions 2M, task 1 + Z, own position 2; the
+    layout is read from num_ues and num_uavs). A trunk (the MLP of the other actors) embeds all of it;
+    each UAV's branch sees that embedding with the UE's offset to the UAV and its distance (scaled by
+    OFFSET_SCALE), so "the nearer UAV scores higher" is one function of two coordinates applied M times
+    instead of M functions of 2M + 2 inputs. A linear map of the embedding adds a term per UAV index to the
+    scores (the MLP actor's head), so a preference for a UAV by its index stays as easy as there (the UAV
+    policy sees its id, so UAVs may act differently). Score m's distribution (Beta alpha, beta = softplus + 1, or a
+    Normal with a learned log-std per action dimension) comes from branch m, and rho_hat's from the branch
+    of the UAV the scores pick. Output layers start with gain 0.01 as in Actor (Beta means 0.5, Gaussian
+    means 0.5), so at initialisation it acts as the MLP actor does.
+    """
+
+    def __init__(
+        self,
+        num_ues: int,
+        num_uavs: int,
+        obs_dim: int,
+        hidden: tuple[int, ...],
+        distribution: PolicyDistribution,
+        gaussian_init_std: float,
+    ) -> None:
+        super().__init__()
+        if obs_dim < num_ues + 2 * num_uavs + 2:
+            raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
+        if not gaussian_init_std > 0:
+            raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
+        self.num_ues, self.num_uavs, self.distribution = num_ues, num_uavs, distribution
+        self.trunk = mlp(obs_dim, hidden)
+        layers: list[nn.Module] = []
+        width = hidden[-1] + 3
+        for h in hidden:
+            linear = nn.Linear(width, h)
+            nn.init.orthogonal_(linear.weight, gain=math.sqrt(2.0))
+            nn.init.zeros_(linear.bias)
+            layers += [linear, nn.Tanh()]
+            width = h
+        self.branch = nn.Sequential(*layers)
+        per_dim = 2 if distribution is PolicyDistribution.BETA else 1
+        self.score_out = nn.Linear(width, per_dim)
+        self.rho_out = nn.Linear(width, per_dim)
+        self.score_by_index = nn.Linear(hidden[-1], num_uavs * per_dim)
+        for out in (self.score_out, self.rho_out, self.score_by_index):
+            nn.init.orthogonal_(out.weight, gain=0.01)
+            nn.init.zeros_(out.bias)
+        if distribution is PolicyDistribution.GAUSSIAN:  # means start at the box's centre
+            nn.init.constant_(self.score_out.bias, 0.5)
+            nn.init.constant_(self.rho_out.bias, 0.5)
+        if distribution is PolicyDistribution.GAUSSIAN:
+            self.log_std = nn.Parameter(torch.full((num_uavs + 1,), math.log(gaussian_init_std)))
+
+    def forward(self, obs: torch.Tensor) -> Distribution:
+        k, m = self.num_ues, self.num_uavs
+        embedding = self.trunk(obs)
+        uav_xy = obs[..., k : k + 2 * m].unflatten(-1, (m, 2))
+        offset = (uav_xy - obs[..., None, -2:]) * OFFSET_SCALE
+        shared = embedding.unsqueeze(-2).expand(*embedding.shape[:-1], m, embedding.shape[-1])
+        features = self.branch(torch.cat((offset, offset.norm(dim=-1, keepdim=True), shared), dim=-1))
+        score = self.score_out(features) + self.score_by_index(embedding).unflatten(-1, (m, -1))
+        rho = self.rho_out(features)  # (..., M, 1 or 2)
+        if self.distribution is PolicyDistribution.BETA:
+            softplus = nn.functional.softplus
+            return AssociationThenPartition(
+                Beta(softplus(score[..., 0]) + 1.0, softplus(score[..., 1]) + 1.0, validate_args=False),
+                Beta(softplus(rho[..., 0]) + 1.0, softplus(rho[..., 1]) + 1.0, validate_args=False),
+            )
+        std = self.log_std.exp()
+        score_mean, rho_mean = score[..., 0], rho[..., 0]
+        return AssociationThenPartition(
+            Normal(score_mean, std[:m].expand_as(score_mean), validate_args=False),
+            Normal(rho_mean, std[m].expand_as(rho_mean), validate_args=False),
+        )
+
+    def prepare(self, actions: torch.Tensor) -> torch.Tensor:
+        if self.distribution is PolicyDistribution.BETA:
+            return BetaHead.prepare(actions)
+        return GaussianHead.prepare(actions)
+
+    def mode(self, dist: Distribution) -> torch.Tensor:
+        return dist.mean
 
 
 class Critic(nn.Module):

@@ -32,6 +32,7 @@ from rl.checkpoint import (
 from rl.config import Device, TrainConfig
 from rl.gae import gae
 from rl.mappo import GroupBatch, MappoGroup, UpdateStats
+from rl.networks import AutoregressiveUeActor, UeActorKind
 from rl.rollout import GroupTrace, PolicyController, collect_rollout, run_episode
 from uavflight.atomic import write_bytes_atomic
 
@@ -75,7 +76,14 @@ def build_groups(config: TrainConfig, core: MecCore) -> tuple[MappoGroup, MappoG
     layout = core.layout
     dist = config.algo.distribution
     cfg = config.mappo
-    ue = MappoGroup(layout.ue_obs_dim, layout.ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg)
+    ue_actor = None
+    if cfg.ue_actor is UeActorKind.AUTOREGRESSIVE:
+        ue_actor = AutoregressiveUeActor(
+            layout.num_ues, layout.num_uavs, layout.ue_obs_dim, cfg.ue_hidden, dist, cfg.gaussian_init_std
+        )
+    ue = MappoGroup(
+        layout.ue_obs_dim, layout.ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg, ue_actor
+    )
     uav = MappoGroup(
         layout.uav_obs_dim, layout.uav_action_dim, layout.state_dim, layout.num_uavs, cfg.uav_hidden, dist, cfg
     )

@@ -16,8 +16,9 @@ from rl.train import build_parser, config_from_args
 from rl.trainer import Trainer
 
 
+@pytest.mark.parametrize("ue_actor", ["mlp", "autoregressive"])
 @pytest.mark.parametrize("algo", [Algo.BMAPPO, Algo.MAPPO])
-def test_ue_policy_learns_a_contextual_bandit(tmp_path, monkeypatch, algo):
+def test_ue_policy_learns_a_contextual_bandit(tmp_path, monkeypatch, algo, ue_actor):
     real = mec.core.compute_rewards
 
     def bandit(params, outcome, decisions, *args, **kwargs):
@@ -27,9 +28,10 @@ def test_ue_policy_learns_a_contextual_bandit(tmp_path, monkeypatch, algo):
 
     monkeypatch.setattr(mec.core, "compute_rewards", bandit)
     args = ["--algo", algo.value, "--flight", "ideal", "--ues", "6", "--uavs", "3", "--episode-length", "25"]
-    args += ["--n-envs", "4", "--episodes", "96", "--no-progress"]
+    args += ["--n-envs", "4", "--episodes", "96", "--no-progress", "--set", f"mappo.ue_actor={ue_actor}"]
     trainer = Trainer(config_from_args(build_parser().parse_args(args)), tmp_path, progress=False)
     history = trainer.run().history
     hit = np.array([row["ue_reward"] for row in history])  # the share of UE-slots on their target
     assert abs(hit[:4].mean() - 1 / 3) < 0.08  # chance at the start
-    assert hit[-4:].mean() > 0.7  # measured: 0.87 (Beta), 0.95 (Gaussian) after 24 updates
+    # measured after 24 updates: 0.87 (Beta), 0.95 (Gaussian); autoregressive actor: see the test ids' run
+    assert hit[-4:].mean() > 0.7
