@@ -1,6 +1,7 @@
 """``python -m rl.compare RUN_DIR ... [--last 20] [--baselines] [--json]``: the results table of several runs.
 
-Runs are grouped by (algorithm, flight mode) from their config.json; for each group the table gives, per
+Runs are grouped by (algorithm, flight mode, and the UE actor where it is not the MLP) from their
+config.json, and runs of one group must differ in nothing but the seed; for each group the table gives, per
 figure, the mean and standard deviation over the group's seeds of each run's mean over its last
 ``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
 adds the uniform-random policy and the heuristic of ``mec.inspect``, evaluated on the same scenario and
@@ -22,7 +23,8 @@ import numpy as np
 
 from mec.core import EnvConfig, MecCore
 from rl.baselines import Baseline, controller_for
-from rl.config import TrainConfig
+from rl.config import TrainConfig, config_differences
+from rl.networks import UeActorKind
 from rl.rollout import run_episode
 from rl.trainer import CONFIG, EVAL_STREAM, METRICS, derived_seed
 
@@ -40,7 +42,32 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
         raise ValueError(f"{run}: {len(rows)} episodes in {METRICS}, fewer than --last {last}")
     tail = rows[-last:]
     figures = {key: float(np.mean([float(r[key]) for r in tail])) for key in FIGURES}
-    return f"{config.algo.value}/{config.env.flight.value}", figures, config
+    return group_name(config), figures, config
+
+
+def group_name(config: TrainConfig) -> str:
+    """algorithm/flight mode, and the UE actor where it is not the default MLP."""
+    name = f"{config.algo.value}/{config.env.flight.value}"
+    if config.mappo.ue_actor is not UeActorKind.MLP:
+        name += f"/{config.mappo.ue_actor.value}"
+    return name
+
+
+def check_one_config_per_group(runs: list[Path], configs: list[TrainConfig]) -> None:
+    """Runs averaged in one row must differ only in their seed (and episodes' worth of nothing else)."""
+    first: dict[str, tuple[Path, TrainConfig]] = {}
+    for run, config in zip(runs, configs, strict=True):
+        name = group_name(config)
+        if name not in first:
+            first[name] = (run, config)
+            continue
+        other_run, other = first[name]
+        differences = config_differences(dataclasses.replace(other, seed=0), dataclasses.replace(config, seed=0))
+        if differences:
+            raise ValueError(
+                f"{run} and {other_run} would share the row {name} but differ in more than the seed: "
+                + "; ".join(differences[:3])
+            )
 
 
 def _baseline_env(config: TrainConfig) -> EnvConfig:
@@ -105,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             name, figures, config = run_figures(run, args.last)
             groups[name].append(figures)
             configs.append(config)
+        check_one_config_per_group(args.runs, configs)
         envs = baseline_envs(args.runs, configs) if args.baselines else {}
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -72,4 +72,21 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
     other = config_from_args(build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1"]))
     Trainer(other, tmp_path / "run_k3", progress=False).run()
     proc = run_cli("rl.compare", *runs, str(tmp_path / "run_k3"), "--last", "2", "--baselines")
-    assert proc.returncode == 2 and "different environments" in proc.stderr and "run_k3" in proc.stderr
+    assert proc.returncode == 2 and "differ in more than the seed" in proc.stderr and "run_k3" in proc.stderr
+    # Another UE actor is another row; another hyper-parameter in one row is refused.
+    for name, extra in (("run_ar", "mappo.ue_actor=autoregressive"), ("run_lr", "mappo.learning_rate=0.001")):
+        cfg = config_from_args(build_parser().parse_args([*args, "--eval-episodes", "1", "--set", extra]))
+        Trainer(cfg, tmp_path / name, progress=False).run()
+    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_ar"), "--last", "2", "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = {k: len(v) for k, v in json.loads(proc.stdout).items()}
+    assert rows == {"bmappo/ideal": 2, "bmappo/ideal/autoregressive": 1}
+    # Two rows of one flight mode on different scenarios cannot share one baseline row: refused.
+    mappo_k3 = config_from_args(
+        build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1", "--algo", "mappo"])
+    )
+    Trainer(mappo_k3, tmp_path / "run_mappo_k3", progress=False).run()
+    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_mappo_k3"), "--last", "2", "--baselines")
+    assert proc.returncode == 2 and "different environments" in proc.stderr
+    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_lr"), "--last", "2")
+    assert proc.returncode == 2 and "mappo.learning_rate" in proc.stderr
