@@ -28,9 +28,9 @@ class UeActorKind(Enum):
     AUTOREGRESSIVE = "autoregressive"
 
 
-def mlp(in_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
-    """Feature trunk: LayerNorm on the input, then Linear + tanh per hidden width."""
-    layers: list[nn.Module] = [nn.LayerNorm(in_dim)]
+def mlp(in_dim: int, hidden: tuple[int, ...], *, input_norm: bool = True) -> nn.Sequential:
+    """Feature trunk: LayerNorm on the input (unless input_norm is False), then Linear + tanh per width."""
+    layers: list[nn.Module] = [nn.LayerNorm(in_dim)] if input_norm else []
     width = in_dim
     for h in hidden:
         linear = nn.Linear(width, h)
@@ -106,15 +106,9 @@ class AutoregressiveUeActor(nn.Module):
             raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
         self.num_ues, self.num_uavs, self.distribution = num_ues, num_uavs, distribution
         self.trunk = mlp(obs_dim, hidden)
-        layers: list[nn.Module] = []
-        width = hidden[-1] + 3
-        for h in hidden:
-            linear = nn.Linear(width, h)
-            nn.init.orthogonal_(linear.weight, gain=math.sqrt(2.0))
-            nn.init.zeros_(linear.bias)
-            layers += [linear, nn.Tanh()]
-            width = h
-        self.branch = nn.Sequential(*layers)
+        # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
+        self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
+        width = hidden[-1]
         per_dim = 2 if distribution is PolicyDistribution.BETA else 1
         self.score_out = nn.Linear(width, per_dim)
         self.rho_out = nn.Linear(width, per_dim)
