@@ -21,6 +21,7 @@ channels, the decision-free parts of its observations; see MecCore), which chang
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import os
 import platform
 from collections.abc import Callable
@@ -63,6 +64,10 @@ class EnvConfig:
     @property
     def flight(self) -> FlightMode:
         return self.fleet.mode
+
+    def with_flight(self, mode: FlightMode) -> EnvConfig:
+        """This environment flown in another flight mode (everything else the same)."""
+        return dataclasses.replace(self, fleet=dataclasses.replace(self.fleet, mode=mode))
 
 
 class Phase(Enum):

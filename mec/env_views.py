@@ -34,7 +34,7 @@ def build_config(
         raise TypeError(f"config must be an EnvConfig, got {type(cfg).__name__}")
     if flight is not None:
         mode = flight if isinstance(flight, FlightMode) else _flight_mode(flight)
-        cfg = dataclasses.replace(cfg, fleet=dataclasses.replace(cfg.fleet, mode=mode))
+        cfg = cfg.with_flight(mode)
     scenario = cfg.params.scenario
     if num_ues is not None:
         scenario = dataclasses.replace(scenario, num_ues=num_ues)

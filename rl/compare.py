@@ -54,7 +54,7 @@ def group_name(config: TrainConfig) -> str:
 
 
 def check_one_config_per_group(runs: list[Path], configs: list[TrainConfig]) -> None:
-    """Runs averaged in one row must differ only in their seed (and episodes' worth of nothing else)."""
+    """Refuse runs that would be averaged in one row but differ in more than their seed."""
     first: dict[str, tuple[Path, TrainConfig]] = {}
     for run, config in zip(runs, configs, strict=True):
         name = group_name(config)

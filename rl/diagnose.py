@@ -22,7 +22,6 @@ is one the learner did not find; the README's "Training results" reads its check
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from dataclasses import dataclass, field
@@ -144,7 +143,7 @@ def diagnose(
     config, ue, uav = load_policy(checkpoint)
     env = config.env
     if flight is not None:
-        env = dataclasses.replace(env, fleet=dataclasses.replace(env.fleet, mode=flight))
+        env = env.with_flight(flight)
     policy = PolicyController(ue, uav, deterministic=deterministic)
     out: dict[str, dict[str, float]] = {}
     world_seed = derived_seed(seed, EVAL_STREAM)
@@ -155,7 +154,7 @@ def diagnose(
         try:
             summary = run_episode(core, controller, world_seed)
         finally:
-            core.fleet.close()
+            core.close()
         figures = summarise(summary)
         out[override.value] = {**controller.behaviour.figures(), **figures}
     return out

@@ -58,12 +58,12 @@ def evaluate(args: argparse.Namespace) -> dict:
         controller = controller_for(Baseline(args.policy), args.seed)
         label = {"policy": args.policy}
     if args.flight:
-        env = dataclasses.replace(env, fleet=dataclasses.replace(env.fleet, mode=FlightMode(args.flight)))
+        env = env.with_flight(FlightMode(args.flight))
     core = MecCore(env, num_worlds=args.episodes)
     try:
         summary = run_episode(core, controller, derived_seed(args.seed, EVAL_STREAM))
     finally:
-        core.fleet.close()
+        core.close()
     return {**label, "flight": env.flight.value, **summarise(summary)}
 
 

@@ -84,10 +84,10 @@ class AutoregressiveUeActor(nn.Module):
     OFFSET_SCALE), so "the nearer UAV scores higher" is one function of two coordinates applied M times
     instead of M functions of 2M + 2 inputs. A linear map of the embedding adds a term per UAV index to the
     scores (the MLP actor's head), so a preference for a UAV by its index stays as easy as there (the UAV
-    policy sees its id, so UAVs may act differently). Score m's distribution (Beta alpha, beta = softplus + 1, or a
-    Normal with a learned log-std per action dimension) comes from branch m, and rho_hat's from the branch
-    of the UAV the scores pick. Output layers start with gain 0.01 as in Actor (Beta means 0.5, Gaussian
-    means 0.5), so at initialisation it acts as the MLP actor does.
+    policy sees its id, so UAVs may act differently). Score m's distribution (Beta alpha, beta =
+    softplus + 1, or a Normal with a learned log-std per action dimension) comes from branch m, and
+    rho_hat's from the branch of the UAV the scores pick. Output layers start with gain 0.01 as in Actor
+    (Beta means 0.5, Gaussian means 0.5), so at initialisation it acts as the MLP actor does.
     """
 
     def __init__(
@@ -119,7 +119,6 @@ class AutoregressiveUeActor(nn.Module):
         if distribution is PolicyDistribution.GAUSSIAN:  # means start at the box's centre
             nn.init.constant_(self.score_out.bias, 0.5)
             nn.init.constant_(self.rho_out.bias, 0.5)
-        if distribution is PolicyDistribution.GAUSSIAN:
             self.log_std = nn.Parameter(torch.full((num_uavs + 1,), math.log(gaussian_init_std)))
 
     def forward(self, obs: torch.Tensor) -> Distribution:

@@ -82,7 +82,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         scenario = dataclasses.replace(scenario, num_uavs=args.uavs)
     config = replace_env(config, params=dataclasses.replace(params, scenario=scenario))
     if args.flight:
-        config = replace_env(config, fleet=dataclasses.replace(config.env.fleet, mode=FlightMode(args.flight)))
+        config = dataclasses.replace(config, env=config.env.with_flight(FlightMode(args.flight)))
     overrides = dict(parse_override(text) for text in args.set)
     return config.overridden(overrides) if overrides else config
 

@@ -281,10 +281,11 @@ class Trainer:
         """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
         n = episodes or self.config.eval_episodes
         core = MecCore(self.config.env, num_worlds=n)
-        summary = run_episode(
-            core, PolicyController(self.ue, self.uav, deterministic=True), derived_seed(self.config.seed, EVAL_STREAM)
-        )
-        core.fleet.close()
+        try:
+            policy = PolicyController(self.ue, self.uav, deterministic=True)
+            summary = run_episode(core, policy, derived_seed(self.config.seed, EVAL_STREAM))
+        finally:
+            core.close()
         return summarise(summary)
 
     # -- logging ---------------------------------------------------------------------------------------
@@ -345,7 +346,7 @@ def load_policy(path: Path) -> tuple[TrainConfig, MappoGroup, MappoGroup]:
     config = checkpoint_config(payload, path)
     core = MecCore(config.env, num_worlds=1)
     ue, uav = build_groups(config, core)
-    core.fleet.close()
+    core.close()
     try:
         ue.load_state_dict(payload["ue"])
         uav.load_state_dict(payload["uav"])
