@@ -3,7 +3,8 @@
 A checkpoint holds only tensors, dicts, lists, strings and numbers, so that the safe loader reads it: the
 config as its JSON text, both groups' modules and optimisers, the torch RNG state, the iteration count and
 the metrics history (so a resumed run rewrites metrics.csv exactly). A file that is not a checkpoint,
-is cut short, or was made for another configuration is refused with a message that says which.
+is cut short, or was made for another configuration is refused with a message that says which (a larger
+episode budget is not another configuration: it extends the run).
 """
 
 from __future__ import annotations
@@ -60,12 +61,23 @@ def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
         raise CheckpointError(f"checkpoint {path}: its config does not read back: {exc}") from None
 
 
-def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path) -> None:
-    """Refuse to resume from a checkpoint made for another configuration, naming what differs."""
-    diffs = config_differences(saved, current)
+def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path, iteration: int) -> None:
+    """Refuse to resume from a checkpoint made for another configuration, naming what differs.
+
+    The one field that may differ is ``episodes``, upwards: resuming a finished (or interrupted) run with
+    a larger budget extends it, and since nothing in a run depends on its total budget (iteration i's
+    worlds come from (seed, i), the learning rate is constant) the extended run equals an uninterrupted
+    run of the larger budget. A budget below what the checkpoint has already trained is refused.
+    """
+    diffs = [d for d in config_differences(saved, current) if not d.startswith("episodes:")]
     if diffs:
         listed = "; ".join(diffs[:8]) + ("; ..." if len(diffs) > 8 else "")
         raise CheckpointError(
             f"checkpoint {path} was made for another configuration (saved != now): {listed}. "
             "Resume with the command that started the run, or start a new --out."
+        )
+    if iteration > current.iterations:
+        raise CheckpointError(
+            f"checkpoint {path} has trained {iteration * current.n_envs} episodes, more than episodes = "
+            f"{current.episodes}: resume with --episodes {saved.episodes} or more"
         )

@@ -53,7 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", default=[], metavar="PATH=VALUE", help="override any config field (repeatable)"
     )
     p.add_argument("--out", type=Path, help="run folder (default runs/ALGO-FLIGHT-seedS)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its checkpoint; with a larger --episodes, extend a finished run",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 

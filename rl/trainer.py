@@ -186,7 +186,7 @@ class Trainer:
 
     def _resume(self, path: Path) -> None:
         payload = load_checkpoint(path)
-        require_same_config(checkpoint_config(payload, path), self.config, path)
+        require_same_config(checkpoint_config(payload, path), self.config, path, int(payload["iteration"]))
         try:
             self.ue.load_state_dict(payload["ue"])
             self.uav.load_state_dict(payload["uav"])

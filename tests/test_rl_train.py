@@ -90,6 +90,19 @@ def test_resume_matches_an_uninterrupted_run(tmp_path):
     assert resumed.evaluation == whole.evaluation
 
 
+def test_resume_with_a_larger_budget_extends_a_finished_run(tmp_path):
+    whole = Trainer(tiny_config(episodes=8), tmp_path / "whole", progress=False).run()
+    Trainer(tiny_config(episodes=4), tmp_path / "extended", progress=False).run()
+    assert json.loads((tmp_path / "extended" / "summary.json").read_text())["episodes"] == 4
+    extended = Trainer(tiny_config(episodes=8), tmp_path / "extended", resume=True, progress=False).run()
+    assert _comparable(extended.history) == _comparable(whole.history)
+    assert extended.evaluation == whole.evaluation
+    assert json.loads((tmp_path / "extended" / "summary.json").read_text())["episodes"] == 8
+    assert TrainConfig.from_file(tmp_path / "extended" / "config.json").episodes == 8
+    with pytest.raises(CheckpointError, match="has trained 8 episodes, more than episodes = 4"):
+        Trainer(tiny_config(episodes=4), tmp_path / "extended", resume=True, progress=False)
+
+
 def test_resume_refuses_another_config_and_corrupt_files(tmp_path):
     config = tiny_config(episodes=4)
     Trainer(config, tmp_path / "run", progress=False).run(stop_after_iterations=1)
