@@ -27,6 +27,10 @@ class MappoConfig:
     learning_rate: float = 5e-4  # paper Sec. V
     gamma: float = 0.98  # paper Sec. V
     gae_lambda: float = 0.95  # MAPPO reference
+    # The UE group's own GAE lambda; None: gae_lambda. A UE's decision moves only its own slot's reward, so
+    # every later TD error in its advantage is noise to it; a small lambda leaves them out (README
+    # "Training results").
+    ue_gae_lambda: float | None = None
     clip_ratio: float = 0.2  # MAPPO reference
     value_clip: float = 0.2  # MAPPO reference (on normalised values)
     entropy_coef: float = 0.01  # MAPPO reference
@@ -60,6 +64,8 @@ class MappoConfig:
         require_enum(self, "ue_actor", UeActorKind)
         require_in_range(self, "gamma", 0.0, 1.0)
         require_in_range(self, "gae_lambda", 0.0, 1.0)
+        if self.ue_gae_lambda is not None:
+            require_in_range(self, "ue_gae_lambda", 0.0, 1.0)
         require_in_range(self, "entropy_coef", 0.0, 1.0)
         require_in_range(self, "value_coef", 0.0, 100.0)
         require_int_at_least(self, "epochs", 1)

@@ -260,8 +260,12 @@ class Trainer:
         losses: dict[str, float] = {}
         torch.set_num_threads(cfg.update_threads)
         try:
-            for name, group, trace in (("ue", self.ue, rollout.ue), ("uav", self.uav, rollout.uav)):
-                batch = group_batch(group, trace, cfg.mappo.gamma, cfg.mappo.gae_lambda)
+            ue_lambda = cfg.mappo.gae_lambda if cfg.mappo.ue_gae_lambda is None else cfg.mappo.ue_gae_lambda
+            for name, group, trace, lam in (
+                ("ue", self.ue, rollout.ue, ue_lambda),
+                ("uav", self.uav, rollout.uav, cfg.mappo.gae_lambda),
+            ):
+                batch = group_batch(group, trace, cfg.mappo.gamma, lam)
                 stats = group.update(batch)
                 losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
         finally:

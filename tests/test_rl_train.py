@@ -11,6 +11,7 @@ import torch
 
 from rl.checkpoint import CheckpointError, load_checkpoint
 from rl.config import Algo, TrainConfig
+from rl.gae import gae
 from rl.train import build_parser, config_from_args
 from rl.trainer import METRIC_COLUMNS, Trainer
 
@@ -140,3 +141,23 @@ def test_evaluate_a_checkpoint_in_either_flight_mode_and_the_baselines(tmp_path)
     assert "weighted_energy_j" in proc.stdout
     proc = run_cli("rl.evaluate", "--policy", "random", "--episodes", "0")
     assert proc.returncode == 2 and "--episodes" in proc.stderr
+
+
+def test_the_ue_group_can_have_its_own_gae_lambda(tmp_path, monkeypatch):
+    import rl.trainer
+
+    seen = []
+
+    def recording_gae(rewards, values, gamma, lam):
+        seen.append(lam)
+        return gae(rewards, values, gamma, lam)
+
+    monkeypatch.setattr(rl.trainer, "gae", recording_gae)
+    args = build_parser().parse_args([*TINY, "--episodes", "2", "--set", "mappo.ue_gae_lambda=0"])
+    Trainer(config_from_args(args), tmp_path / "run", progress=False).run(stop_after_iterations=1)
+    assert seen == [0.0, 0.95]  # the UE group first, then the UAVs with the common lambda
+    seen.clear()
+    Trainer(tiny_config(episodes=2), tmp_path / "default", progress=False).run(stop_after_iterations=1)
+    assert seen == [0.95, 0.95]
+    proc = run_cli("rl.train", "--set", "mappo.ue_gae_lambda=1.5")
+    assert proc.returncode == 2 and "ue_gae_lambda" in proc.stderr
