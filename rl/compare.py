@@ -1,7 +1,8 @@
 """``python -m rl.compare RUN_DIR ... [--last 20] [--baselines] [--json]``: the results table of several runs.
 
-Runs are grouped by (algorithm, flight mode, and the UE actor where it is not the MLP) from their
-config.json, and runs of one group must differ in nothing but the seed; for each group the table gives, per
+Runs are grouped by algorithm, flight mode and the PPO settings they changed from the defaults (their
+config.json's ``mappo`` fields; ``bmappo/ruckig/ue_actor=autoregressive``, say), and runs of one group must
+differ in nothing but the seed; for each group the table gives, per
 figure, the mean and standard deviation over the group's seeds of each run's mean over its last
 ``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
 adds the uniform-random policy and the heuristic of ``mec.inspect``, evaluated on the same scenario and
@@ -21,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mec.config_io import to_jsonable
 from mec.core import EnvConfig, MecCore
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
-from rl.networks import UeActorKind
+from rl.mappo import MappoConfig
 from rl.rollout import run_episode
 from rl.trainer import CONFIG, EVAL_STREAM, METRICS, derived_seed
 
@@ -46,10 +48,14 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
 
 
 def group_name(config: TrainConfig) -> str:
-    """algorithm/flight mode, and the UE actor where it is not the default MLP."""
+    """algorithm/flight mode, then each PPO setting (``mappo.*``) the run changed from its default, as
+    ``field=value``: a variant (another UE actor, another lambda) is a row of its own, named by how to get
+    it with ``--set mappo.FIELD=VALUE``."""
     name = f"{config.algo.value}/{config.env.flight.value}"
-    if config.mappo.ue_actor is not UeActorKind.MLP:
-        name += f"/{config.mappo.ue_actor.value}"
+    default = to_jsonable(MappoConfig())
+    for key, value in to_jsonable(config.mappo).items():
+        if value != default[key]:
+            name += f"/{key}={','.join(map(str, value)) if isinstance(value, list) else value}"
     return name
 
 

@@ -73,14 +73,23 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
     Trainer(other, tmp_path / "run_k3", progress=False).run()
     proc = run_cli("rl.compare", *runs, str(tmp_path / "run_k3"), "--last", "2", "--baselines")
     assert proc.returncode == 2 and "differ in more than the seed" in proc.stderr and "run_k3" in proc.stderr
-    # Another UE actor is another row; another hyper-parameter in one row is refused.
-    for name, extra in (("run_ar", "mappo.ue_actor=autoregressive"), ("run_lr", "mappo.learning_rate=0.001")):
-        cfg = config_from_args(build_parser().parse_args([*args, "--eval-episodes", "1", "--set", extra]))
+    # A PPO variant is a row of its own, named by its --set; another budget in one row is refused.
+    for name, extra in (
+        ("run_ar", ["--set", "mappo.ue_actor=autoregressive", "--set", "mappo.ue_gae_lambda=0"]),
+        ("run_hidden", ["--set", "mappo.ue_hidden=32"]),
+        ("run_long", ["--episodes", "4"]),
+    ):
+        cfg = config_from_args(build_parser().parse_args([*args, "--eval-episodes", "1", *extra]))
         Trainer(cfg, tmp_path / name, progress=False).run()
-    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_ar"), "--last", "2", "--json")
+    variants = [str(tmp_path / "run_ar"), str(tmp_path / "run_hidden")]
+    proc = run_cli("rl.compare", *runs, *variants, "--last", "2", "--json")
     assert proc.returncode == 0, proc.stderr
     rows = {k: len(v) for k, v in json.loads(proc.stdout).items()}
-    assert rows == {"bmappo/ideal": 2, "bmappo/ideal/autoregressive": 1}
+    assert rows == {
+        "bmappo/ideal": 2,
+        "bmappo/ideal/ue_gae_lambda=0.0/ue_actor=autoregressive": 1,
+        "bmappo/ideal/ue_hidden=32": 1,
+    }
     # Two rows of one flight mode on different scenarios cannot share one baseline row: refused.
     mappo_k3 = config_from_args(
         build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1", "--algo", "mappo"])
@@ -88,5 +97,5 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
     Trainer(mappo_k3, tmp_path / "run_mappo_k3", progress=False).run()
     proc = run_cli("rl.compare", *runs, str(tmp_path / "run_mappo_k3"), "--last", "2", "--baselines")
     assert proc.returncode == 2 and "different environments" in proc.stderr
-    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_lr"), "--last", "2")
-    assert proc.returncode == 2 and "mappo.learning_rate" in proc.stderr
+    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_long"), "--last", "2")
+    assert proc.returncode == 2 and "episodes: 3 != 4" in proc.stderr
