@@ -3,8 +3,8 @@
 A checkpoint holds only tensors, dicts, lists, strings and numbers, so that the safe loader reads it: the
 config as its JSON text, both groups' modules and optimisers, the torch RNG state, the iteration count and
 the metrics history (so a resumed run rewrites metrics.csv exactly). A file that is not a checkpoint,
-is cut short, or was made for another configuration is refused with a message that says which (a larger
-episode budget is not another configuration: it extends the run).
+is cut short, or was made for another configuration is refused with a message that says which (another
+episode budget, not below what was trained, is not another configuration: it extends the run).
 """
 
 from __future__ import annotations
@@ -64,10 +64,10 @@ def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
 def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path, iteration: int) -> None:
     """Refuse to resume from a checkpoint made for another configuration, naming what differs.
 
-    The one field that may differ is ``episodes``, upwards: resuming a finished (or interrupted) run with
-    a larger budget extends it, and since nothing in a run depends on its total budget (iteration i's
-    worlds come from (seed, i), the learning rate is constant) the extended run equals an uninterrupted
-    run of the larger budget. A budget below what the checkpoint has already trained is refused.
+    The one field that may differ is ``episodes``: resuming a finished (or interrupted) run with another
+    budget trains it to that budget, and since nothing in a run depends on its total budget (iteration i's
+    worlds come from (seed, i), the learning rate is constant) the result equals an uninterrupted run of
+    that budget. A budget below what the checkpoint has already trained is refused.
     """
     diffs = [d for d in config_differences(saved, current) if not d.startswith("episodes:")]
     if diffs:
