@@ -23,12 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from mec.config_io import to_jsonable
-from mec.core import EnvConfig, MecCore
+from mec.core import EnvConfig
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
 from rl.mappo import MappoConfig
-from rl.rollout import run_episode
-from rl.trainer import CONFIG, EVAL_STREAM, METRICS, derived_seed
+from rl.trainer import CONFIG, METRICS, evaluation_episode
 
 FIGURES = ("weighted_energy_j", "ue_energy_j", "uav_energy_j", "deadline_met_wc", "deadline_met_real", "ue_reward")
 
@@ -100,11 +99,7 @@ def baseline_envs(runs: list[Path], configs: list[TrainConfig]) -> dict[str, Env
 def baseline_figures(env: EnvConfig, baseline: Baseline, episodes: int, seeds: int) -> list[dict[str, float]]:
     out = []
     for seed in range(seeds):
-        core = MecCore(env, num_worlds=episodes)
-        try:
-            summary = run_episode(core, controller_for(baseline, seed), derived_seed(seed, EVAL_STREAM))
-        finally:
-            core.close()
+        summary = evaluation_episode(env, controller_for(baseline, seed), episodes, seed)
         out.append({key: float(np.mean(getattr(summary, key))) for key in FIGURES})
     return out
 

@@ -34,8 +34,8 @@ import torch
 from mec.core import MecCore
 from mec.heuristic import nearest_uav
 from rl.checkpoint import CheckpointError
-from rl.rollout import PolicyController, run_episode
-from rl.trainer import EVAL_STREAM, derived_seed, load_policy, summarise
+from rl.rollout import PolicyController
+from rl.trainer import evaluation_episode, load_policy, summarise
 from uavflight.fleet import FlightMode
 
 
@@ -146,16 +146,10 @@ def diagnose(
         env = env.with_flight(flight)
     policy = PolicyController(ue, uav, deterministic=deterministic)
     out: dict[str, dict[str, float]] = {}
-    world_seed = derived_seed(seed, EVAL_STREAM)
     for override in Override:
         torch.manual_seed(seed)  # the same policy samples in every row, where the decisions allow
         controller = DiagnosticController(policy, override)
-        core = MecCore(env, num_worlds=episodes)
-        try:
-            summary = run_episode(core, controller, world_seed)
-        finally:
-            core.close()
-        figures = summarise(summary)
+        figures = summarise(evaluation_episode(env, controller, episodes, seed))
         out[override.value] = {**controller.behaviour.figures(), **figures}
     return out
 

@@ -14,11 +14,11 @@ import json
 import sys
 from pathlib import Path
 
-from mec.core import EnvConfig, MecCore
+from mec.core import EnvConfig
 from rl.baselines import Baseline, controller_for
 from rl.checkpoint import CheckpointError
-from rl.rollout import PolicyController, run_episode
-from rl.trainer import EVAL_STREAM, derived_seed, load_policy, summarise
+from rl.rollout import PolicyController
+from rl.trainer import evaluation_episode, load_policy, summarise
 from uavflight.fleet import FlightMode
 
 
@@ -59,11 +59,7 @@ def evaluate(args: argparse.Namespace) -> dict:
         label = {"policy": args.policy}
     if args.flight:
         env = env.with_flight(FlightMode(args.flight))
-    core = MecCore(env, num_worlds=args.episodes)
-    try:
-        summary = run_episode(core, controller, derived_seed(args.seed, EVAL_STREAM))
-    finally:
-        core.close()
+    summary = evaluation_episode(env, controller, args.episodes, args.seed)
     return {**label, "flight": env.flight.value, **summarise(summary)}
 
 

@@ -48,6 +48,11 @@ class MappoConfig:
     # rho drawn after the association (rl.networks.AutoregressiveUeActor; README "Training results").
     ue_actor: UeActorKind = UeActorKind.MLP
 
+    @property
+    def ue_lambda(self) -> float:
+        """The GAE lambda of the UE group."""
+        return self.gae_lambda if self.ue_gae_lambda is None else self.ue_gae_lambda
+
     def __post_init__(self) -> None:
         require_positive(
             self,

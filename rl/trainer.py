@@ -20,8 +20,9 @@ import numpy as np
 import torch
 
 from mec.config_io import to_jsonable, write_json_atomic
-from mec.core import MecCore
+from mec.core import EnvConfig, MecCore
 from mec.episode_stats import SUMMARY_KEYS, EpisodeSummary
+from mec.spaces import Layout
 from rl.checkpoint import (
     CheckpointError,
     checkpoint_config,
@@ -33,7 +34,7 @@ from rl.config import Device, TrainConfig
 from rl.gae import gae
 from rl.mappo import GroupBatch, MappoGroup, UpdateStats
 from rl.networks import AutoregressiveUeActor, UeActorKind
-from rl.rollout import GroupTrace, PolicyController, collect_rollout, run_episode
+from rl.rollout import Controller, GroupTrace, PolicyController, collect_rollout, run_episode
 from uavflight.atomic import write_bytes_atomic
 
 CHECKPOINT = "checkpoint.pt"
@@ -72,8 +73,7 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def build_groups(config: TrainConfig, core: MecCore) -> tuple[MappoGroup, MappoGroup]:
-    layout = core.layout
+def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, MappoGroup]:
     dist = config.algo.distribution
     cfg = config.mappo
     ue_actor = None
@@ -157,7 +157,7 @@ class Trainer:
         torch.set_num_threads(config.rollout_threads)
         self.core = MecCore(config.env, num_worlds=config.n_envs)
         seed_everything(config.seed)
-        self.ue, self.uav = build_groups(config, self.core)
+        self.ue, self.uav = build_groups(config, self.core.layout)
         self.history: list[dict[str, float]] = []
         self.start_iteration = 0
         self.best_reward = -float("inf")
@@ -260,9 +260,8 @@ class Trainer:
         losses: dict[str, float] = {}
         torch.set_num_threads(cfg.update_threads)
         try:
-            ue_lambda = cfg.mappo.gae_lambda if cfg.mappo.ue_gae_lambda is None else cfg.mappo.ue_gae_lambda
             for name, group, trace, lam in (
-                ("ue", self.ue, rollout.ue, ue_lambda),
+                ("ue", self.ue, rollout.ue, cfg.mappo.ue_lambda),
                 ("uav", self.uav, rollout.uav, cfg.mappo.gae_lambda),
             ):
                 batch = group_batch(group, trace, cfg.mappo.gamma, lam)
@@ -284,13 +283,8 @@ class Trainer:
     def evaluate(self, episodes: int | None = None) -> dict[str, Any]:
         """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
         n = episodes or self.config.eval_episodes
-        core = MecCore(self.config.env, num_worlds=n)
-        try:
-            policy = PolicyController(self.ue, self.uav, deterministic=True)
-            summary = run_episode(core, policy, derived_seed(self.config.seed, EVAL_STREAM))
-        finally:
-            core.close()
-        return summarise(summary)
+        policy = PolicyController(self.ue, self.uav, deterministic=True)
+        return summarise(evaluation_episode(self.config.env, policy, n, self.config.seed))
 
     # -- logging ---------------------------------------------------------------------------------------
     def _tensorboard(self) -> Any:
@@ -344,13 +338,22 @@ def summarise(summary: EpisodeSummary) -> dict[str, Any]:
     return out
 
 
+def evaluation_episode(env: EnvConfig, controller: Controller, worlds: int, seed: int) -> EpisodeSummary:
+    """One batched episode of `worlds` worlds on the evaluation stream of `seed` (the same worlds for every
+    controller given the seed), with the core closed afterwards, workers and all."""
+    core = MecCore(env, num_worlds=worlds)
+    try:
+        return run_episode(core, controller, derived_seed(seed, EVAL_STREAM))
+    finally:
+        core.close()
+
+
 def load_policy(path: Path) -> tuple[TrainConfig, MappoGroup, MappoGroup]:
     """The config and both groups of a checkpoint, for evaluation or export."""
     payload = load_checkpoint(path)
     config = checkpoint_config(payload, path)
-    core = MecCore(config.env, num_worlds=1)
-    ue, uav = build_groups(config, core)
-    core.close()
+    # The networks' sizes come from the layout alone: no environment (nor its flight workers) is built.
+    ue, uav = build_groups(config, Layout.of(config.env.params))
     try:
         ue.load_state_dict(payload["ue"])
         uav.load_state_dict(payload["uav"])
