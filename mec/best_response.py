@@ -1,0 +1,317 @@
+"""What the paper's rewards prefer, by brute force: every agent's best response in each slot.
+
+    python -m mec.best_response [--seed S] [--slots N] [--objective own|team] [--penalty hinge|ceiling]
+                                [--placement start|centroids] [--ues K] [--uavs M] [--json]
+
+The question it answers: does a policy that maximised the rewards of MODEL.md meet more deadlines than
+the heuristic of mec.heuristic? Training on those rewards heads for their best responses, so these show
+where a perfect learner of them would land. The world is mec.inspect's (same seed, same draws, the UAVs
+hovering, flight energy P(0) * slot), with the UAVs at their drawn starts (``Placement.START``, where the
+heuristic baseline hovers) or moved first to the centroids of the UEs nearest to them by Lloyd's
+iteration (``Placement.CENTROIDS``, where the UAV reward's centroid term pulls them). Each agent here knows
+everything of the slot, the realised channels and the other agents' decisions included, which no policy
+does. Per slot, starting from the heuristic's decisions:
+
+  heuristic    mec.heuristic (nearest UAV, full CPU split equally, the convex partition).
+  ue_best      every UE in turn picks the (UAV, rho) maximising its reward (``Objective.OWN``: its own
+               UE reward, what MAPPO's per-agent advantages follow; ``Objective.TEAM``: the mean UE
+               reward) over every UAV x a grid of rho, the others fixed and the whole slot recomputed
+               (interference, beamformers, the UAVs' shared bills); sweeps until no UE changes or
+               ``max_sweeps``. The UAVs keep the heuristic's full CPU.
+  ue_uav_best  from ue_best, every UAV picks the CPU share on a grid that maximises its UAV reward
+               (exact per UAV: its reward depends on its own share only), then the UEs sweep again.
+
+Each row reports, over every UE-slot (or UAV-slot): deadline met in the worst case and as realised, the
+mean UE and UAV rewards, the weighted energy E_total of the episode (J), the share of UEs offloading,
+the mean rho, the share associated with their nearest UAV, the mean CPU share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mec.channel import ChannelState, draw_channel_state
+from mec.heuristic import heuristic_decisions, nearest_uav
+from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
+from mec.params import PenaltyShape, SystemParams
+from mec.rewards import RewardTerms, compute_rewards
+from mec.scenario import draw_positions
+from mec.tasks import TaskBatch, draw_tasks
+from uavflight.checks import require_enum, require_int_at_least
+from uavflight.energy import propulsion_power_w
+
+ROWS = ("heuristic", "ue_best", "ue_uav_best")
+
+T = TypeVar("T")
+
+
+class Objective(Enum):
+    """What a UE's best response maximises."""
+
+    OWN = "own"  # its own UE reward (each agent's return, as MAPPO's advantages are computed)
+    TEAM = "team"  # the mean UE reward of its world
+
+
+class Placement(Enum):
+    """Where the UAVs hover while the slots are played."""
+
+    START = "start"  # their drawn starts (mec.inspect's world, and the heuristic baseline's)
+    CENTROIDS = "centroids"  # Lloyd's iteration on the UE positions from the starts (lloyd_placement)
+
+
+@dataclass(frozen=True)
+class BestResponseConfig:
+    """The search: grids, sweeps, objective, and where the UAVs are."""
+
+    objective: Objective = Objective.OWN
+    placement: Placement = Placement.START
+    rho_points: int = 21  # rho in {0, 0.05, ..., 1}
+    share_points: int = 11  # CPU share in {0, 0.1, ..., 1}
+    max_sweeps: int = 4
+
+    def __post_init__(self) -> None:
+        require_enum(self, "objective", Objective)
+        require_enum(self, "placement", Placement)
+        require_int_at_least(self, "rho_points", 2)
+        require_int_at_least(self, "share_points", 2)
+        require_int_at_least(self, "max_sweeps", 1)
+
+
+@dataclass(frozen=True)
+class SlotProblem:
+    """One slot of one world (arrays with a leading axis of 1; fly_j (1, M) the slot's flight energy).
+
+    score(decisions) evaluates n candidate decisions (leading axis n) on n copies of the world at once.
+    """
+
+    params: SystemParams
+    ue_xy_m: NDArray
+    uav_xy_m: NDArray
+    fly_j: NDArray
+    channel: ChannelState
+    tasks: TaskBatch
+
+    def score(self, decisions: SlotDecisions) -> tuple[SlotOutcome, RewardTerms]:
+        """The outcome and rewards of each of the n candidates in decisions (B = n)."""
+        n = decisions.rho.shape[0]
+        ue, uav, fly = (np.repeat(x, n, axis=0) for x in (self.ue_xy_m, self.uav_xy_m, self.fly_j))
+        channel, tasks = (_repeat_worlds(x, n) for x in (self.channel, self.tasks))
+        outcome = evaluate_slot(self.params, ue, channel, tasks, decisions)
+        return outcome, compute_rewards(self.params, outcome, decisions, ue, uav, fly)
+
+
+def _repeat_worlds(obj: T, n: int) -> T:
+    """A copy of a one-world dataclass of arrays (leading axis 1) with that world repeated n times."""
+    values = {}
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+        v = getattr(obj, f.name)
+        values[f.name] = np.repeat(v, n, axis=0) if isinstance(v, np.ndarray) else v
+    return type(obj)(**values)
+
+
+def ue_best_responses(slot: SlotProblem, start: SlotDecisions, config: BestResponseConfig) -> SlotDecisions:
+    """Sweeps of every UE's best (UAV, rho) against the others (module docstring); CPU as in start.
+
+    A UE's candidates are its current choice first, then every UAV x the rho grid; it moves only to a
+    strictly better one, so with Objective.TEAM no move lowers the mean UE reward, with Objective.OWN
+    no move lowers the mover's own, and a sweep without a move ends the search.
+    """
+    m = slot.params.num_uavs
+    rho_grid = np.linspace(0.0, 1.0, config.rho_points)
+    cand_uav = np.concatenate(([0], np.repeat(np.arange(m), rho_grid.size)))
+    cand_rho = np.concatenate(([0.0], np.tile(rho_grid, m)))
+    n = cand_uav.size
+    association, rho = start.association.copy(), start.rho.copy()
+    shares, splits = (np.repeat(x, n, axis=0) for x in (start.uav_cpu_share, start.uav_cpu_split))
+    for _ in range(config.max_sweeps):
+        changed = False
+        for k in range(slot.params.num_ues):
+            cand_uav[0], cand_rho[0] = association[0, k], rho[0, k]
+            trial_association, trial_rho = np.repeat(association, n, axis=0), np.repeat(rho, n, axis=0)
+            trial_association[:, k] = cand_uav
+            trial_rho[:, k] = cand_rho
+            _, terms = slot.score(SlotDecisions(trial_association, trial_rho, shares, splits))
+            score = terms.ue_reward[:, k] if config.objective is Objective.OWN else terms.ue_reward.mean(axis=1)
+            best = int(np.argmax(score))  # the first of equal scores: the current choice, else the lowest UAV, rho
+            if score[best] > score[0]:
+                association[0, k], rho[0, k] = cand_uav[best], cand_rho[best]
+                changed = True
+        if not changed:
+            break
+    return SlotDecisions(association, rho, start.uav_cpu_share, start.uav_cpu_split)
+
+
+def uav_best_shares(slot: SlotProblem, decisions: SlotDecisions, config: BestResponseConfig) -> SlotDecisions:
+    """Every UAV's CPU share on the grid that maximises its UAV reward, the UEs' decisions fixed.
+
+    Exact per UAV at once: UAV m's reward depends on its own share only (its compute energy and its UEs'
+    delays), so one batch that gives every UAV share s scores every UAV's choice of s.
+    """
+    grid = np.linspace(0.0, 1.0, config.share_points)
+    n, m = grid.size, slot.params.num_uavs
+    association, rho, split = (
+        np.repeat(x, n, axis=0) for x in (decisions.association, decisions.rho, decisions.uav_cpu_split)
+    )
+    _, terms = slot.score(SlotDecisions(association, rho, np.repeat(grid[:, None], m, axis=1), split))
+    share = grid[np.argmax(terms.uav_reward, axis=0)][None, :]  # (1, M)
+    return SlotDecisions(decisions.association, decisions.rho, share, decisions.uav_cpu_split)
+
+
+def lloyd_placement(ue_xy_m: NDArray, uav_xy_m: NDArray, max_iterations: int = 100) -> NDArray[np.float64]:
+    """UAV positions (B, M, 2) after Lloyd's iteration from uav_xy_m: each UAV moves to the centroid of the
+    UEs nearest to it (horizontally), until no UE changes UAV; a UAV nearest to no UE stays where it is."""
+    uav = np.array(uav_xy_m, dtype=np.float64)
+    m = uav.shape[1]
+    previous = None
+    for _ in range(max_iterations):
+        nearest = nearest_uav(ue_xy_m, uav)
+        if previous is not None and np.array_equal(nearest, previous):
+            break
+        served = nearest[..., None] == np.arange(m)  # (B, K, M)
+        counts = served.sum(axis=1)  # (B, M)
+        sums = np.einsum("bkm,bkc->bmc", served.astype(np.float64), np.asarray(ue_xy_m, dtype=np.float64))
+        has = counts > 0
+        uav[has] = sums[has] / counts[has][:, None]
+        previous = nearest
+    return uav
+
+
+def _row_figures(outcome: SlotOutcome, terms: RewardTerms, decisions: SlotDecisions, nearest: NDArray) -> dict:
+    return {
+        "deadline_met_wc": outcome.deadline_met_wc.ravel(),
+        "deadline_met_real": outcome.deadline_met_real.ravel(),
+        "ue_reward": terms.ue_reward.ravel(),
+        "uav_reward": terms.uav_reward.ravel(),
+        "offloading": (decisions.rho > 0).ravel(),
+        "rho": decisions.rho.ravel(),
+        "nearest": (decisions.association == nearest).ravel(),
+        "cpu_share": np.asarray(decisions.uav_cpu_share, dtype=np.float64).ravel(),
+    }
+
+
+def run_best_response(params: SystemParams, seed: int, config: BestResponseConfig | None = None) -> dict[str, Any]:
+    """params.scenario.num_slots slots of one world (mec.inspect's): the three rows of the module docstring.
+
+    Returns {row: {deadline_met_wc, deadline_met_real, ue_reward, uav_reward, weighted_energy_j,
+    offloading_share, rho_mean, nearest_share, cpu_share_mean}} for row in ROWS. Same inputs, same numbers.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    config = BestResponseConfig() if config is None else config
+    if not isinstance(config, BestResponseConfig):
+        raise ValueError(f"config = {config!r}: must be a BestResponseConfig")
+    rng = np.random.default_rng(seed)
+    ue_xy_m, uav_xy_m = draw_positions(rng, 1, params)
+    if config.placement is Placement.CENTROIDS:
+        uav_xy_m = lloyd_placement(ue_xy_m, uav_xy_m)
+    fly_j = np.full((1, params.num_uavs), float(propulsion_power_w(0.0, params.power)) * params.scenario.slot_s)
+    nearest = nearest_uav(ue_xy_m, uav_xy_m)
+    omega = params.reward.energy_weight
+    parts: dict[str, list[dict]] = {row: [] for row in ROWS}
+    energy = dict.fromkeys(ROWS, 0.0)
+    for _ in range(params.scenario.num_slots):
+        tasks = draw_tasks(rng, 1, params)
+        channel = draw_channel_state(params, ue_xy_m, uav_xy_m, uav_xy_m, rng)
+        slot = SlotProblem(params, ue_xy_m, uav_xy_m, fly_j, channel, tasks)
+        heuristic = heuristic_decisions(params, ue_xy_m, uav_xy_m, channel, tasks)
+        ue_best = ue_best_responses(slot, heuristic, config)
+        both = ue_best_responses(slot, uav_best_shares(slot, ue_best, config), config)
+        for row, decisions in zip(ROWS, (heuristic, ue_best, both), strict=True):
+            outcome, terms = slot.score(decisions)
+            parts[row].append(_row_figures(outcome, terms, decisions, nearest))
+            energy[row] += float(
+                outcome.energy_local_j.sum()
+                + outcome.energy_offload_j.sum()
+                + omega * (outcome.energy_uav_compute_j.sum() + fly_j.sum())
+            )
+    figures = {}
+    for row in ROWS:
+        joined = {key: np.concatenate([p[key] for p in parts[row]]) for key in parts[row][0]}
+        figures[row] = {
+            "deadline_met_wc": float(joined["deadline_met_wc"].mean()),
+            "deadline_met_real": float(joined["deadline_met_real"].mean()),
+            "ue_reward": float(joined["ue_reward"].mean()),
+            "uav_reward": float(joined["uav_reward"].mean()),
+            "weighted_energy_j": energy[row],
+            "offloading_share": float(joined["offloading"].mean()),
+            "rho_mean": float(joined["rho"].mean()),
+            "nearest_share": float(joined["nearest"].mean()),
+            "cpu_share_mean": float(joined["cpu_share"].mean()),
+        }
+    return figures
+
+
+def _format(figures: dict[str, Any], params: SystemParams, seed: int, config: BestResponseConfig) -> str:
+    k, m, n = params.num_ues, params.num_uavs, params.scenario.num_slots
+    lines = [
+        f"mec.best_response: seed {seed}, K = {k}, M = {m} hovering, N = {n} slots, "
+        f"objective {config.objective.value}, penalty {params.reward.penalty_shape.value}, "
+        f"UAVs at {config.placement.value}",
+        f"{'':<20}" + "".join(f"{row:>13}" for row in ROWS),
+    ]
+    for key in figures[ROWS[0]]:
+        lines.append(f"{key:<20}" + "".join(f"{figures[row][key]:>13.4g}" for row in ROWS))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    defaults = SystemParams()
+    parser = argparse.ArgumentParser(prog="python -m mec.best_response", description=__doc__.split("\n")[0])
+    parser.add_argument("--seed", type=int, default=0, help="random seed (>= 0), default 0")
+    parser.add_argument("--slots", type=int, default=defaults.scenario.num_slots, help="N, slots (>= 1)")
+    parser.add_argument("--ues", type=int, default=defaults.num_ues, help="K, number of UEs (>= 1)")
+    parser.add_argument("--uavs", type=int, default=defaults.num_uavs, help="M, number of UAVs (>= 1)")
+    parser.add_argument(
+        "--objective",
+        choices=[o.value for o in Objective],
+        default=BestResponseConfig().objective.value,
+        help="own: each UE its own reward; team: the mean UE reward (default %(default)s)",
+    )
+    parser.add_argument(
+        "--penalty",
+        choices=[p.value for p in PenaltyShape],
+        default=defaults.reward.penalty_shape.value,
+        help="how P(r, p, q) reads the paper's bracket (mec.params.PenaltyShape; default %(default)s)",
+    )
+    parser.add_argument(
+        "--placement",
+        choices=[p.value for p in Placement],
+        default=BestResponseConfig().placement.value,
+        help="start: the UAVs hover at their drawn starts; centroids: at their UEs' centroids (default %(default)s)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    args = parser.parse_args(argv)
+    for flag, value, minimum in (
+        ("--seed", args.seed, 0),
+        ("--slots", args.slots, 1),
+        ("--ues", args.ues, 1),
+        ("--uavs", args.uavs, 1),
+    ):
+        if value < minimum:
+            parser.error(f"argument {flag}: must be >= {minimum}, got {value}")
+    scenario = dataclasses.replace(defaults.scenario, num_ues=args.ues, num_uavs=args.uavs, num_slots=args.slots)
+    reward = dataclasses.replace(defaults.reward, penalty_shape=PenaltyShape(args.penalty))
+    params = dataclasses.replace(defaults, scenario=scenario, reward=reward)
+    config = BestResponseConfig(objective=Objective(args.objective), placement=Placement(args.placement))
+    try:
+        figures = run_best_response(params, args.seed, config)
+    except ValueError as exc:  # e.g. more UAVs than the region holds at d_min apart
+        parser.error(str(exc))
+    if args.json:
+        print(json.dumps(figures, allow_nan=False))
+    else:
+        print(_format(figures, params, args.seed, config))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
