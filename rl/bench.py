@@ -11,10 +11,12 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
   tracking how well the RUCKIG chain flies (accuracy, not speed): flight.ruckig.tracking_{p95,max}_m, the
            horizontal distance of the flown position from its reference at every physics step, and
            flight.ruckig.altitude_error_max_m, flight.ruckig.estimate_error_{rms,p95}_m (the filter's
-           horizontal error at slot ends), over 2 x 5 UAVs and 150 slots of random commands
+           horizontal error at slot ends), over 2 x 5 UAVs and 150 slots of random commands; the same
+           at 4 Hz setpoints instead of 10 under flight.ruckig.setpoints4hz.*
   model    mec.model.b{1,256}.world_slots_per_s: channel + computing + rewards of one slot
-  env      env.ideal.b{1,256}.world_slots_per_s, env.ruckig.b8.world_slots_per_s (and .workers2): whole env
-           steps as the trainer drives them, random actions
+  env      env.ideal.b{1,256}.world_slots_per_s, env.ruckig.b8.world_slots_per_s (and .workers2, and
+           .workers2.setpoints4hz at 4 Hz setpoints instead of 10): whole env steps as the trainer drives
+           them, random actions
   train    train.{ideal,ruckig}.env_steps_per_s (world-slots per second with learning, one iteration of the
            default n_envs worlds x 200 slots), train.*.share.{env,inference,update}
 ``--quick`` shrinks every measurement (for the smoke test); its figures are not the README's.
@@ -158,13 +160,21 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
 
 
 def bench_tracking(quick: bool) -> dict[str, float]:
+    out = _tracking(quick, 10.0, "flight.ruckig")
+    if not quick:
+        out.update(_tracking(quick, 4.0, "flight.ruckig.setpoints4hz"))
+    return out
+
+
+def _tracking(quick: bool, setpoint_rate_hz: float, prefix: str) -> dict[str, float]:
     from uavflight.fleet import Fleet, FleetConfig, FlightMode
     from uavflight.limits import KinematicLimits
 
     b, m, slots = (1, 2, 10) if quick else (2, 5, 150)
     limits = KinematicLimits()
     rng = np.random.default_rng(7)
-    fleet = Fleet(b, m, limits=limits, config=FleetConfig(mode=FlightMode.RUCKIG))
+    config = FleetConfig(mode=FlightMode.RUCKIG, setpoint_rate_hz=setpoint_rate_hz)
+    fleet = Fleet(b, m, limits=limits, config=config)
     fleet.reset(rng.uniform(200, 800, (b, m, 2)), seed=7)
     errors, altitude, estimate = [], [], []
     for _ in range(slots):
@@ -177,11 +187,11 @@ def bench_tracking(quick: bool) -> dict[str, float]:
     fleet.close()
     err, alt, est = (np.concatenate(x) for x in (errors, altitude, estimate))
     return {
-        "flight.ruckig.tracking_p95_m": float(np.percentile(err, 95)),
-        "flight.ruckig.tracking_max_m": float(err.max()),
-        "flight.ruckig.altitude_error_max_m": float(alt.max()),
-        "flight.ruckig.estimate_error_rms_m": float(np.sqrt(np.mean(est**2))),
-        "flight.ruckig.estimate_error_p95_m": float(np.percentile(est, 95)),
+        f"{prefix}.tracking_p95_m": float(np.percentile(err, 95)),
+        f"{prefix}.tracking_max_m": float(err.max()),
+        f"{prefix}.altitude_error_max_m": float(alt.max()),
+        f"{prefix}.estimate_error_rms_m": float(np.sqrt(np.mean(est**2))),
+        f"{prefix}.estimate_error_p95_m": float(np.percentile(est, 95)),
     }
 
 
@@ -258,6 +268,9 @@ def bench_env(seconds: float, quick: bool) -> dict[str, float]:
     if not quick:
         two = dataclasses.replace(ruckig, fleet=FleetConfig(mode=FlightMode.RUCKIG, workers=2))
         out["env.ruckig.b8.workers2.world_slots_per_s"] = _env_rate(two, 8, seconds)
+        # The cheapest cut of the MAVLink work measured: setpoints at the LOCAL_POSITION_NED rate (README, Speed).
+        four = dataclasses.replace(two, fleet=dataclasses.replace(two.fleet, setpoint_rate_hz=4.0))
+        out["env.ruckig.b8.workers2.setpoints4hz.world_slots_per_s"] = _env_rate(four, 8, seconds)
     return out
 
 
