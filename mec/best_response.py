@@ -17,7 +17,8 @@ does. Per slot, starting from the heuristic's decisions:
                UE reward, what MAPPO's per-agent advantages follow; ``Objective.TEAM``: the mean UE
                reward) over every UAV x a grid of rho, the others fixed and the whole slot recomputed
                (interference, beamformers, the UAVs' shared bills); sweeps until no UE changes or
-               ``max_sweeps``. The UAVs keep the heuristic's full CPU.
+               ``max_sweeps`` (best-response sweeps can cycle: the cap ends those). The UAVs keep the
+               heuristic's full CPU.
   ue_uav_best  from ue_best, every UAV picks the CPU share on a grid that maximises its UAV reward
                (exact per UAV: its reward depends on its own share only), then the UEs sweep again.
 
