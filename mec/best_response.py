@@ -268,9 +268,15 @@ def main(argv: list[str] | None = None) -> int:
     defaults = SystemParams()
     parser = argparse.ArgumentParser(prog="python -m mec.best_response", description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=0, help="random seed (>= 0), default 0")
-    parser.add_argument("--slots", type=int, default=defaults.scenario.num_slots, help="N, slots (>= 1)")
-    parser.add_argument("--ues", type=int, default=defaults.num_ues, help="K, number of UEs (>= 1)")
-    parser.add_argument("--uavs", type=int, default=defaults.num_uavs, help="M, number of UAVs (>= 1)")
+    parser.add_argument(
+        "--slots", type=int, default=defaults.scenario.num_slots, help="N, slots (>= 1), default %(default)s"
+    )
+    parser.add_argument(
+        "--ues", type=int, default=defaults.num_ues, help="K, number of UEs (>= 1), default %(default)s"
+    )
+    parser.add_argument(
+        "--uavs", type=int, default=defaults.num_uavs, help="M, number of UAVs (>= 1), default %(default)s"
+    )
     parser.add_argument(
         "--objective",
         choices=[o.value for o in Objective],
