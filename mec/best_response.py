@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.channel import ChannelState, draw_channel_state
-from mec.heuristic import heuristic_decisions, nearest_uav
+from mec.heuristic import heuristic_decisions, nearest_uav, served_centroids
 from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
 from mec.params import PenaltyShape, SystemParams
 from mec.rewards import RewardTerms, compute_rewards
@@ -171,17 +171,14 @@ def lloyd_placement(ue_xy_m: NDArray, uav_xy_m: NDArray, max_iterations: int = 1
     """UAV positions (B, M, 2) after Lloyd's iteration from uav_xy_m: each UAV moves to the centroid of the
     UEs nearest to it (horizontally), until no UE changes UAV; a UAV nearest to no UE stays where it is."""
     uav = np.array(uav_xy_m, dtype=np.float64)
-    m = uav.shape[1]
     previous = None
     for _ in range(max_iterations):
         nearest = nearest_uav(ue_xy_m, uav)
         if previous is not None and np.array_equal(nearest, previous):
             break
-        served = nearest[..., None] == np.arange(m)  # (B, K, M)
-        counts = served.sum(axis=1)  # (B, M)
-        sums = np.einsum("bkm,bkc->bmc", served.astype(np.float64), np.asarray(ue_xy_m, dtype=np.float64))
+        centroid, counts = served_centroids(ue_xy_m, nearest, uav.shape[1])
         has = counts > 0
-        uav[has] = sums[has] / counts[has][:, None]
+        uav[has] = centroid[has]
         previous = nearest
     return uav
 

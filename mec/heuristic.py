@@ -1,7 +1,8 @@
 """The simple heuristic: nearest UAV, equal CPU shares, the convex partition on conservative rates.
 
 Used as a baseline, by the mission exporter, and by ``python -m mec.inspect`` to show the regime the
-parameters give.
+parameters give. Its geometry helpers (nearest_uav, served_centroids) serve the centroid pilot of the
+mission exporter and mec.best_response's placement too.
     association: each UE picks the UAV nearest to it horizontally, by the ESTIMATED UAV positions
                  (what a UE can know); ties go to the lower index.
     CPU:         every UAV runs all of f_u,max, split equally among the UEs associated with it.
@@ -33,6 +34,26 @@ def nearest_uav(ue_xy_m: NDArray, uav_xy_m: NDArray) -> NDArray[np.int64]:
         raise ValueError(f"ue_xy_m (B, K, 2) and uav_xy_m (B, M, 2) do not fit: {ue.shape}, {uav.shape}")
     diff = ue[:, :, None, :] - uav[:, None, :, :]
     return np.argmin(np.einsum("bkmc,bkmc->bkm", diff, diff), axis=2).astype(np.int64)
+
+
+def served_centroids(
+    ue_xy_m: NDArray, association: NDArray, num_uavs: int
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Centroid of the UEs each UAV serves, and how many it serves.
+
+    ue_xy_m: (B, K, 2) metres; association: (B, K) int, the UAV index of each UE (-1: none).
+    Returns centroid_xy_m (B, M, 2), NaN where a UAV serves nobody, and counts (B, M) int64.
+    """
+    ue = np.asarray(ue_xy_m, dtype=np.float64)
+    assoc = np.asarray(association)
+    if ue.ndim != 3 or ue.shape[2] != 2 or assoc.shape != ue.shape[:2]:
+        raise ValueError(f"ue_xy_m (B, K, 2) and association (B, K) do not fit: {ue.shape}, {assoc.shape}")
+    one_hot = (assoc[..., None] == np.arange(num_uavs)).astype(np.float64)  # (B, K, M)
+    counts = one_hot.sum(axis=1)
+    sums = np.einsum("bkm,bkc->bmc", one_hot, ue)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = sums / counts[..., None]
+    return centroid, counts.astype(np.int64)
 
 
 def heuristic_decisions(

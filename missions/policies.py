@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.core import MecCore
+from mec.heuristic import served_centroids
 from rl.baselines import HeuristicController, RandomController
 from uavflight.checks import require_in_range, require_positive
 
@@ -65,26 +66,6 @@ class CentroidPilotParams:
             self, ("cruise_speed_mps", "approach_gain_per_s", "brake_accel_mps2", "velocity_time_constant_s")
         )
         require_in_range(self, "separation_buffer_factor", 1.0, 100.0, low_open=True)
-
-
-def served_centroids(
-    ue_xy_m: NDArray, association: NDArray, num_uavs: int
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Centroid of the UEs each UAV serves, and how many it serves.
-
-    ue_xy_m: (B, K, 2) metres; association: (B, K) int, the UAV index of each UE (-1: none).
-    Returns centroid_xy_m (B, M, 2), NaN where a UAV serves nobody, and counts (B, M) int64.
-    """
-    ue = np.asarray(ue_xy_m, dtype=np.float64)
-    assoc = np.asarray(association)
-    if ue.ndim != 3 or ue.shape[2] != 2 or assoc.shape != ue.shape[:2]:
-        raise ValueError(f"ue_xy_m (B, K, 2) and association (B, K) do not fit: {ue.shape}, {assoc.shape}")
-    one_hot = (assoc[..., None] == np.arange(num_uavs)).astype(np.float64)  # (B, K, M)
-    counts = one_hot.sum(axis=1)
-    sums = np.einsum("bkm,bkc->bmc", one_hot, ue)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        centroid = sums / counts[..., None]
-    return centroid, counts.astype(np.int64)
 
 
 def centroid_accel_mps2(

@@ -9,13 +9,13 @@ from hypothesis import strategies as st
 
 from mec import spaces
 from mec.core import EnvConfig, MecCore
+from mec.heuristic import served_centroids
 from mec.params import ScenarioParams, SystemParams
 from missions.policies import (
     CentroidHeuristicController,
     CentroidPilotParams,
     accel_to_uav_action,
     centroid_accel_mps2,
-    served_centroids,
 )
 from rl.baselines import HeuristicController
 from uavflight.fleet import FleetConfig, FlightMode
