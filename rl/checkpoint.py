@@ -79,5 +79,5 @@ def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path, it
     if iteration > current.iterations:
         raise CheckpointError(
             f"checkpoint {path} has trained {iteration * current.n_envs} episodes, more than episodes = "
-            f"{current.episodes}: resume with --episodes {saved.episodes} or more"
+            f"{current.episodes}: resume with --episodes {iteration * current.n_envs} or more"
         )

@@ -100,7 +100,8 @@ def test_resume_with_a_larger_budget_extends_a_finished_run(tmp_path):
     assert extended.evaluation == whole.evaluation
     assert json.loads((tmp_path / "extended" / "summary.json").read_text())["episodes"] == 8
     assert TrainConfig.from_file(tmp_path / "extended" / "config.json").episodes == 8
-    with pytest.raises(CheckpointError, match="has trained 8 episodes, more than episodes = 4"):
+    refused = "has trained 8 episodes, more than episodes = 4: resume with --episodes 8 or more"
+    with pytest.raises(CheckpointError, match=refused):
         Trainer(tiny_config(episodes=4), tmp_path / "extended", resume=True, progress=False)
 
 
