@@ -219,12 +219,18 @@ def _csi_error_from_draws(
     # A Gaussian vector is exactly 0 with probability 0; the guard keeps a freak draw from making a NaN.
     if not length.all():
         length[length == 0.0] = 1.0
-    # U^(1/(2A)) as exp(log(U) / (2A)), without the slow general power; U = 1 - uniform[0, 1) lies in
-    # (0, 1], so log(U) never meets 0. Worked in one array: radius, then radius / length.
+    # U^(1/(2A)) with U = 1 - uniform[0, 1) in (0, 1]: for 2A a power of two (A = 4: the eighth root) as
+    # repeated square roots, each correctly rounded and 7x cheaper than a log or an exp here; otherwise
+    # exp(log(U) / (2A)), still without the slow general power. Worked in one array: radius, then
+    # radius / length.
     scale = np.subtract(1.0, uniforms)
-    np.log(scale, out=scale)
-    scale /= 2 * a
-    np.exp(scale, out=scale)
+    if (2 * a) & (2 * a - 1) == 0:
+        for _ in range((2 * a).bit_length() - 1):
+            np.sqrt(scale, out=scale)
+    else:
+        np.log(scale, out=scale)
+        scale /= 2 * a
+        np.exp(scale, out=scale)
     scale *= eps_abs
     scale /= length
     # The real scale times both parts of each component: the numbers of the complex product.
@@ -454,39 +460,102 @@ def _check_association(association: NDArray, b: int, k: int, m: int) -> NDArray[
 def associated_beamformers(
     h_hat: NDArray, transmitting: NDArray, association: NDArray, params: SystemParams
 ) -> NDArray[np.complex128]:
-    """w_k,m_k of beamformers() at each UE's associated UAV m_k = association[b, k]: (B, K, A)."""
+    """w_k,m_k of beamformers() at each UE's associated UAV m_k = association[b, k]: (B, K, A).
+
+    The same beamformers, solved for the associated columns only (_own_directions): equal to
+    beamformers() up to rounding (a Cholesky solve where beamformers() inverts).
+    """
     h_hat = _check_channel("h_hat", h_hat, params)
     b, k, m, _ = h_hat.shape
     tx = _check_transmitting(transmitting, b, k)
     assoc = _check_association(association, b, k, m)
-    directions = _beamformer_directions(_by_uav(h_hat), tx, params)  # (B, M, A, K)
-    return _unit(directions[np.arange(b)[:, None], assoc, :, np.arange(k)[None, :]])
+    return _unit(_own_directions(h_hat, _by_uav(h_hat), tx, assoc, params))
+
+
+#: From this many worlds on, _own_directions solves for the associated columns only (measured crossover
+#: about 20 worlds of K = 20, M = 5 on the 2-core development machine).
+OWN_SOLVE_MIN_WORLDS = 24
+
+
+def _own_directions(
+    h_hat: NDArray, h_cols: NDArray, tx: NDArray, assoc: NDArray, params: SystemParams
+) -> NDArray[np.complex128]:
+    """Unnormalised beamformers (B, K, A) of each UE at its own UAV: R_m_k^-1 h_hat_k,m_k (MMSE) or
+    h_hat_k,m_k (MRC), from h_hat (B, K, M, A) and its per-UAV layout h_cols (B, M, A, K).
+
+    R = I + (p / sigma^2) sum_i tx_i h_i h_i^H is Hermitian positive definite. From OWN_SOLVE_MIN_WORLDS
+    worlds on, numpy (LAPACK) factors each R = L L^H and only the B K associated right-hand sides are
+    solved, by two triangular solves vectorised across the batch (numpy has no batched triangular
+    solve): at B = 256 that is 2.2 ms a slot against 3.1 ms for inverting R and multiplying all B M K
+    columns, as beamformers() does. Below it the ~40 array operations of the solves cost more than they
+    save, and the columns come from beamformers()' inversion. Both give the same beamformers to rounding
+    (1e-14 at K = 20; up to 1e-11 where few transmitters leave R ill-conditioned).
+    """
+    b, k, m, a = h_hat.shape
+    if params.channel.beamformer is Beamformer.MRC or b < OWN_SOLVE_MIN_WORLDS:
+        directions = _beamformer_directions(h_cols, tx, params)  # (B, M, A, K)
+        # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
+        own_uav = np.arange(b)[:, None] * m + assoc
+        picks = (own_uav * (a * k) + np.arange(k))[..., None] + k * np.arange(a)
+        return directions.reshape(-1).take(picks)
+    ch = params.channel
+    # R / sigma^2 keeps the matrix near the identity's scale instead of ~1e-12 W.
+    weighted = h_cols * np.sqrt((ch.ue_tx_power_w / ch.noise_power_w) * tx)[:, None, None, :]
+    # weighted @ weighted^H with the conjugate made in its own layout: BLAS reads the transpose as is.
+    cov = np.matmul(weighted, np.swapaxes(np.conj(weighted), -1, -2))
+    cov += np.eye(a)
+    # Entry [i, j] of every (world, UAV)'s factor as one row of B M values, for the solves below.
+    lower = np.linalg.cholesky(cov).reshape(b * m, a * a).T
+    own = (np.arange(b)[:, None] * m + assoc).ravel()
+    lo = np.take(lower, own, axis=1).reshape(a, a, b * k)
+    inv_d = 1.0 / np.einsum("iin->in", lo).real
+    # Row (b k m_k) of the flat (B K M, A) channels: UE k's channel to its own UAV, as columns.
+    rhs = np.take(h_hat.reshape(b * k * m, a), np.arange(b * k) * m + assoc.ravel(), axis=0).T
+    y: list[NDArray] = []
+    for i in range(a):  # L y = h
+        s = rhs[i]
+        for q in range(i):
+            s = s - lo[i, q] * y[q]
+        y.append(s * inv_d[i])
+    x: list[NDArray] = [y[0]] * a
+    for i in reversed(range(a)):  # L^H x = y
+        s = y[i]
+        for q in range(i + 1, a):
+            s = s - np.conj(lo[q, i]) * x[q]
+        x[i] = s * inv_d[i]
+    return np.stack(x, axis=-1).reshape(b, k, a)
 
 
 def _sinr(
-    gains: NDArray,
-    eps_own: NDArray | None,
-    eps_other: NDArray | None,
-    others: NDArray,
-    params: SystemParams,
+    gains: NDArray, eps_own: NDArray, eps_other: NDArray, others: NDArray, params: SystemParams
 ) -> NDArray[np.float64]:
-    """SINR (..., K) of row k from |w_k^H h_i| (..., K, K) [k, i], over the interferers `others` (..., K, K).
-
-    eps_own (..., K): the radius of k's own link; eps_other (broadcasting to gains): the radius of i's
-    link at k's UAV. None for both: no error terms.
-    """
+    """Worst-case SINR (..., K) of row k from |w_k^H h_i| (..., K, K) [k, i], over the interferers
+    `others` (..., K, K). eps_own (..., K): the radius of k's own link; eps_other (broadcasting to gains):
+    the radius of i's link at k's UAV."""
     ch = params.channel
     own = np.diagonal(gains, axis1=-2, axis2=-1)
-    if eps_own is None:
-        signal_amp, interferer_amp = own, gains
-    else:
-        signal_amp = np.maximum(own - eps_own, 0.0)
-        interferer_amp = gains + eps_other
+    signal_amp = np.maximum(own - eps_own, 0.0)
+    interferer_amp = gains + eps_other
     # Masked by a product, not a selection: the same terms (a gain is finite and >= 0, so x * 0 = +0).
     power = interferer_amp * interferer_amp
     power *= others
     interference = ch.ue_tx_power_w * power.sum(axis=-1)
     return ch.ue_tx_power_w * signal_amp * signal_amp / (interference + ch.noise_power_w)
+
+
+def _sinr_without_error(power: NDArray, others: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """SINR (..., K) of row k from |w_k^H h_i|^2 (..., K, K) [k, i] (no error terms), over `others`."""
+    ch = params.channel
+    signal = np.diagonal(power, axis1=-2, axis2=-1)
+    interference = ch.ue_tx_power_w * (power * others).sum(axis=-1)
+    return ch.ue_tx_power_w * signal / (interference + ch.noise_power_w)
+
+
+def _squared_magnitudes(z: NDArray[np.complex128]) -> NDArray[np.float64]:
+    """|z|^2 as re^2 + im^2: twice as fast as squaring np.abs (a hypot) and without its square root."""
+    power = np.square(z.real)
+    power += np.square(z.imag)
+    return power
 
 
 def _interferers(tx: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -521,16 +590,17 @@ def _check_eps(eps_abs: NDArray, shape: tuple[int, ...]) -> NDArray[np.float64]:
     return eps
 
 
-def _full_sinr(
-    w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: NDArray, params: SystemParams
-) -> NDArray:
+def _full_sinr(w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: NDArray, params: SystemParams) -> NDArray:
     h = _check_channel("h", h, params)
     w, eps = _check_w_and_eps(w, h, eps_abs, h.shape)
     tx = _check_transmitting(transmitting, h.shape[0], h.shape[1])
-    gains = np.abs(np.matmul(np.conj(np.moveaxis(w, 2, 1)), np.moveaxis(h, 1, -1)))  # (B, M, K, K) [k, i]
-    eps_m = None if eps is None else np.swapaxes(eps, 1, 2)  # (B, M, K)
-    eps_other = None if eps_m is None else eps_m[:, :, None, :]
-    return np.swapaxes(_sinr(gains, eps_m, eps_other, _interferers(tx), params), 1, 2)
+    products = np.matmul(np.conj(np.moveaxis(w, 2, 1)), np.moveaxis(h, 1, -1))  # (B, M, K, K) [k, i]
+    if eps is None:
+        sinr = _sinr_without_error(_squared_magnitudes(products), _interferers(tx), params)
+    else:
+        eps_m = np.swapaxes(eps, 1, 2)  # (B, M, K)
+        sinr = _sinr(np.abs(products), eps_m, eps_m[:, :, None, :], _interferers(tx), params)
+    return np.swapaxes(sinr, 1, 2)
 
 
 def worst_case_sinr(
@@ -567,12 +637,12 @@ def associated_sinr(
     w, eps = _check_w_and_eps(w_own, h, eps_abs, (b, k, a))
     tx = _check_transmitting(transmitting, b, k)
     assoc = _check_association(association, b, k, m)
-    placed = _placed_conjugates(w, assoc, m)
+    products = _associated_products(_placed_conjugates(w, assoc, m), h)
+    others = _interferers(tx)[:, 0]
     if eps is None:
-        eps_own = eps_other = None
-    else:
-        eps_own, eps_other = _radii_at_association(eps, assoc)
-    return _sinr(_associated_gains(placed, h), eps_own, eps_other, _interferers(tx)[:, 0], params)
+        return _sinr_without_error(_squared_magnitudes(products), others, params)
+    eps_own, eps_other = _radii_at_association(eps, assoc)
+    return _sinr(np.abs(products), eps_own, eps_other, others, params)
 
 
 def associated_sinr_pair(
@@ -585,23 +655,20 @@ def associated_sinr_pair(
     numbers as those calls, with the checks and the beamformers' layout done once.
     """
     h_hat = _check_channel("channel.h_hat", channel.h_hat, params)
-    b, k, m, a = h_hat.shape
+    b, k, m, _ = h_hat.shape
     h_true = np.asarray(channel.h_true)
     _check_eps(channel.eps_abs, h_hat.shape[:3])
     tx = _check_transmitting(transmitting, b, k)
     assoc = _check_association(association, b, k, m)
+    w = _unit(_own_directions(h_hat, channel.h_hat_by_uav, tx, assoc, params))
     # Flat row of each UE's (world, UAV) in the (B M) per-UAV layouts.
     own_uav = np.arange(b)[:, None] * m + assoc
-    directions = _beamformer_directions(channel.h_hat_by_uav, tx, params)  # (B, M, A, K)
-    # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
-    picks = (own_uav * (a * k) + np.arange(k))[..., None] + k * np.arange(a)
-    w = _unit(directions.reshape(-1).take(picks))
     placed = _placed_conjugates(w, assoc, m)
     others = _interferers(tx)[:, 0]
     eps_other = channel.eps_by_uav.reshape(b * m, k).take(own_uav.ravel(), axis=0).reshape(b, k, k)
     eps_own = np.diagonal(eps_other, axis1=1, axis2=2)
-    worst = _sinr(_associated_gains(placed, h_hat), eps_own, eps_other, others, params)
-    realised = _sinr(_associated_gains(placed, h_true), None, None, others, params)
+    worst = _sinr(np.abs(_associated_products(placed, h_hat)), eps_own, eps_other, others, params)
+    realised = _sinr_without_error(_squared_magnitudes(_associated_products(placed, h_true)), others, params)
     return worst, realised
 
 
@@ -615,15 +682,15 @@ def _placed_conjugates(w: NDArray, assoc: NDArray, m: int) -> NDArray[np.complex
     return placed
 
 
-def _associated_gains(placed: NDArray, h: NDArray) -> NDArray[np.float64]:
-    """|w_k^H h_i,m_k| (B, K, K) [b, k, i] from _placed_conjugates' rows and h (B, K, M, A).
+def _associated_products(placed: NDArray, h: NDArray) -> NDArray[np.complex128]:
+    """w_k^H h_i,m_k (B, K, K) [b, k, i] from _placed_conjugates' rows and h (B, K, M, A).
 
     All (k, i) of a world as ONE (K x MA) (MA x K) product: h reshaped (K, MA) holds every UE's channel
     to every UAV. B products of 20 x 20 x 20 beat B K products of 20 x 4 x 1 and need no gather of h.
     """
     b, k, m, a = h.shape
     h_flat = np.ascontiguousarray(h).reshape(b, k, m * a)
-    return np.abs(np.matmul(placed, np.swapaxes(h_flat, 1, 2)))
+    return np.matmul(placed, np.swapaxes(h_flat, 1, 2))
 
 
 def _radii_at_association(eps: NDArray, assoc: NDArray) -> tuple[NDArray, NDArray]:

@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy import stats
 
+import mec.channel
 from mec.channel import (
     ChannelDraws,
     ChannelState,
@@ -159,6 +160,17 @@ def test_csi_error_stays_in_the_ball_and_fills_it() -> None:
     assert np.abs(real.mean(axis=0)).max() < 0.03
     cov = np.cov(real.T)
     np.testing.assert_allclose(cov, np.eye(8) * np.trace(cov) / 8, atol=0.01)
+
+
+def test_csi_error_radius_for_an_array_whose_2a_is_no_power_of_two() -> None:
+    # A = 3 (a 3 x 1 array): the radius takes U^(1/6) through log and exp, not square roots.
+    params = _params(1, 1, antennas_x=3, antennas_y=1)
+    rng = np.random.default_rng(4)
+    h_hat = np.broadcast_to(np.array([1.0 + 2.0j, -0.5j, 0.3]), (4000, 1, 1, 3)).copy()
+    dh = draw_csi_error(rng, h_hat, params)
+    ratio = (link_norms(dh) / (0.05 * link_norms(h_hat))).ravel()
+    assert ratio.max() <= 1.0 + 1e-12
+    assert stats.kstest(ratio**6, "uniform").pvalue > 1e-3
 
 
 def test_channel_state_with_a_perfect_estimate() -> None:
@@ -331,6 +343,36 @@ def test_associated_versions_equal_the_full_ones() -> None:
         associated_sinr(w_own, state.h_hat, assoc, tx, params, eps_abs=state.eps_abs), wc, rtol=1e-10
     )
     np.testing.assert_allclose(associated_sinr(w_own, state.h_true, assoc, tx, params), real, rtol=1e-10)
+
+
+@given(st.integers(0, 10_000), st.integers(1, 4), st.integers(1, 8), st.integers(1, 4))
+def test_the_associated_solve_gives_the_inverse_s_beamformers(seed: int, b: int, k: int, m: int) -> None:
+    # The Cholesky solve of the associated columns (taken from OWN_SOLVE_MIN_WORLDS worlds on) against
+    # beamformers()' inversion of R for every column: two roundings of one beamformer, which differ by
+    # up to 8.5e-12 over 1,500 random small worlds (few transmitters leave R ill-conditioned).
+    params, _, _, state, tx = _world(seed, b=b, k=k, m=m)
+    assoc = np.random.default_rng(seed).integers(0, m, size=(b, k))
+    w = beamformers(state.h_hat, tx, params)
+    b_idx, k_idx = np.indices(assoc.shape)
+    saved = mec.channel.OWN_SOLVE_MIN_WORLDS
+    try:
+        mec.channel.OWN_SOLVE_MIN_WORLDS = 1
+        solved = associated_beamformers(state.h_hat, tx, assoc, params)
+    finally:
+        mec.channel.OWN_SOLVE_MIN_WORLDS = saved
+    np.testing.assert_allclose(solved, w[b_idx, k_idx, assoc], rtol=0, atol=1e-10)
+
+
+def test_many_worlds_take_the_solve_and_match_the_full_versions() -> None:
+    b = mec.channel.OWN_SOLVE_MIN_WORLDS
+    params, _, _, state, tx = _world(5, b=b, k=7, m=3)
+    assoc = np.random.default_rng(5).integers(0, 3, size=(b, 7))
+    w = beamformers(state.h_hat, tx, params)
+    at = (*np.indices(assoc.shape), assoc)
+    np.testing.assert_allclose(associated_beamformers(state.h_hat, tx, assoc, params), w[at], rtol=0, atol=1e-10)
+    worst, realised = associated_sinr_pair(state, tx, assoc, params)
+    np.testing.assert_allclose(worst, worst_case_sinr(w, state.h_hat, state.eps_abs, tx, params)[at], rtol=1e-10)
+    np.testing.assert_allclose(realised, realised_sinr(w, state.h_true, tx, params)[at], rtol=1e-10)
 
 
 def test_batch_independence() -> None:
