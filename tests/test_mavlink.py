@@ -399,6 +399,102 @@ def test_corrupt_and_unknown_frames_are_counted():
     assert vehicle.stats.frames_ok > 2 and vehicle.stats.junk_bytes > 0
 
 
+class _StreamOnly:
+    """A link without recv_chunks: the endpoint falls back to pymavlink's byte-stream parser."""
+
+    def __init__(self, end):
+        self._end = end
+
+    def send(self, data):
+        self._end.send(data)
+
+    def recv(self):
+        return self._end.recv()
+
+    def close(self):
+        self._end.close()
+
+
+def _chunk_pool() -> list[bytes]:
+    plain = ml.mavlink2.MAVLink(None, 255, 190)
+    frames = [sample_setpoint(time_boot_ms=k).pack(plain) for k in range(3)]
+    frames.append(ml.local_position_ned(7, [1.0, 2.0, -3.0], [0.5, 0.0, 0.1]).pack(plain))
+    signed = []
+    for key, link_id in ((KEY_A, 1), (KEY_B, 2)):
+        mav = ml.mavlink2.MAVLink(None, 255, 190)
+        mav.signing.secret_key, mav.signing.link_id, mav.signing.sign_outgoing = key, link_id, True
+        mav.signing.timestamp = (T0_US - ml.SIGNING_EPOCH_UNIX_US) // 10
+        signed += [sample_setpoint(time_boot_ms=10 + k).pack(mav) for k in range(2)]
+    dev = development.MAVLink(None, 255, 190)
+    unknown = development.MAVLink_mission_checksum_message(0, 12345).pack(dev)
+    flipped = bytearray(frames[0])
+    flipped[20] ^= 0x10
+    bad_flags = bytearray(frames[1])
+    bad_flags[2] = 0x02
+    return [
+        *frames,
+        *signed,
+        unknown,
+        bytes(flipped),
+        bytes(bad_flags),
+        frames[0][:9],  # cut inside the header
+        frames[1][:30],  # cut inside the payload
+        frames[2] + frames[3],  # two frames in one chunk
+        b"\x00\x13junk",
+        frames[3][5:],  # the tail of a frame without its start
+    ]
+
+
+_POOL = _chunk_pool()
+
+
+@given(
+    st.lists(st.tuples(st.integers(0, len(_POOL) - 1), st.booleans()), max_size=40),
+    st.sampled_from(["none", "key", "key_allow_unsigned"]),
+)
+def test_whole_frame_decoding_gives_the_stream_parser_s_messages_and_counters(chunks, signing):
+    # A MemoryPipe endpoint decodes each whole-frame chunk directly (mavlink._decode_whole_frames).
+    # Against pymavlink's byte-stream parser fed the same chunks one at a time, every message and every
+    # counter is the same; against the stream parser fed the chunks joined (as the endpoint did before),
+    # the good messages and the endpoint's stats are (pymavlink splits a run of junk bytes into as many
+    # bad-prefix messages as it got calls, so its own message counters depend on the chunking).
+    def signing_config():
+        return {
+            "none": None,
+            "key": ml.SigningConfig(KEY_A),
+            "key_allow_unsigned": ml.SigningConfig(KEY_A, allow_unsigned=True),
+        }[signing]
+
+    pipes = [ml.MemoryPipe() for _ in range(3)]
+    fast = ml.MavEndpoint(pipes[0].vehicle, 1, 1, signing=signing_config())
+    per_chunk = ml.MavEndpoint(_StreamOnly(pipes[1].vehicle), 1, 1, signing=signing_config())
+    joined = ml.MavEndpoint(_StreamOnly(pipes[2].vehicle), 1, 1, signing=signing_config())
+
+    def seen(msgs):
+        return [(type(m).__name__, bytes(m.get_msgbuf()), m.get_signed()) for m in msgs]
+
+    got_fast, got_per_chunk, got_joined = [], [], []
+    for index, poll_now in [*chunks, (0, True)]:
+        for pipe in pipes:
+            pipe.ground.send(_POOL[index])
+        got_per_chunk += seen(per_chunk.poll(T0_US))
+        if poll_now:
+            got_fast += seen(fast.poll(T0_US))
+            got_joined += seen(joined.poll(T0_US))
+    assert got_fast == got_per_chunk == got_joined
+    assert fast.stats == per_chunk.stats == joined.stats
+    for name in (
+        "total_bytes_received",
+        "total_packets_received",
+        "total_receive_errors",
+        "expected_length",
+        "have_prefix_error",
+    ):
+        assert getattr(fast.mav, name) == getattr(per_chunk.mav, name), name
+    for name in ("sig_count", "goodsig_count", "badsig_count", "unsigned_count", "reject_count", "stream_timestamps"):
+        assert getattr(fast.mav.signing, name) == getattr(per_chunk.mav.signing, name), name
+
+
 # --------------------------------------------------------------------------------------------------
 # Links
 

@@ -23,7 +23,8 @@ runs of one seed produce byte-identical signed logs. ``time_boot_ms`` is the veh
 
 Speed: a builder costs about one pymavlink message constructor (or none, with ``into=``, which
 updates a message made earlier by the same builder and is safe because ``send`` packs it at once);
-``send`` is ``MAVLink.send``; ``poll`` is one ``MAVLink.parse_buffer`` over everything pending. Vectors
+``send`` is ``MAVLink.send``; ``poll`` is one ``MAVLink.parse_buffer`` over everything pending, or over a
+MemoryPipe, whose chunks are whole frames, ``MAVLink.decode`` of each (``_decode_whole_frames``). Vectors
 are read by unpacking, so pass Python sequences (rows of ``ndarray.tolist()`` of a whole batch, not
 rows of an ndarray, whose unpacking costs more than the checks).
 """
@@ -150,6 +151,7 @@ _Unknown = mavlink2.MAVLink_unknown
 _REASON_BAD_PREFIX = "Bad prefix"
 _REASON_BAD_SIGNATURE = "Invalid signature"
 _PACK_ERRORS = (struct.error, OverflowError, TypeError, AttributeError)
+_V2_FRAME_OVERHEAD = mavlink2.HEADER_LEN_V2 + 2  # header and checksum around the payload
 
 # --------------------------------------------------------------------------------------------------
 # Signing
@@ -317,6 +319,7 @@ class MavEndpoint:
                 mav.signing.allow_unsigned_callback = _accept_failed_signature
         self.mav = mav
         self._recv = link.recv
+        self._recv_chunks = getattr(link, "recv_chunks", None)
         self._frames_ok = 0
         self._frames_bad = 0
         self._junk_bytes = 0
@@ -377,11 +380,12 @@ class MavEndpoint:
                     self.mav.signing.timestamp = stamp
         elif self.recorder is not None:
             raise ValueError("MavEndpoint.poll: time_us is required when a recorder is set")
-        data = self._recv()
-        if not data:
-            return []
-        msgs = self.mav.parse_buffer(data)
-        if msgs is None:
+        if self._recv_chunks is not None:
+            msgs = _decode_whole_frames(self.mav, self._recv_chunks())
+        else:
+            data = self._recv()
+            msgs = self.mav.parse_buffer(data) if data else None
+        if not msgs:
             return []
         good = []
         for m in msgs:
@@ -424,6 +428,43 @@ class MavEndpoint:
                 self._unsigned_accepted += 1
             kept.append(m)
         return kept
+
+
+def _decode_whole_frames(mav: Any, chunks: list[bytes]) -> list:
+    """The messages pymavlink's parse_buffer would make of the chunks joined, for chunks that are each
+    one whole frame (a MemoryPipe's): such a chunk goes straight to MAVLink.decode, with the counters and
+    the robust-parsing outcome that MAVLink.parse_char gives it, which saves its byte-stream parser's
+    7 us a frame (a third of a frame's parse). Any other chunk, or any chunk while pymavlink holds
+    the start of a frame, goes through parse_buffer itself; a test holds the two to the same messages
+    and counters on random mixes of good, corrupt, foreign and cut frames."""
+    out: list = []
+    for chunk in chunks:
+        n = len(chunk)
+        flags = chunk[2] if n > 2 else -1
+        whole = (
+            n >= _V2_FRAME_OVERHEAD
+            and chunk[0] == mavlink2.PROTOCOL_MARKER_V2
+            and flags & ~mavlink2.MAVLINK_IFLAG_SIGNED == 0
+            and n == chunk[1] + _V2_FRAME_OVERHEAD + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)
+        )
+        if not whole or mav.buf_len() != 0:
+            got = mav.parse_buffer(chunk)
+            if got:
+                out.extend(got)
+            continue
+        # What parse_char and its __parse_char_legacy do with one whole frame in an empty buffer.
+        mav.total_bytes_received += n
+        mav.have_prefix_error = False
+        mav.expected_length = _V2_FRAME_OVERHEAD
+        frame = bytearray(chunk)
+        try:
+            m = mav.decode(frame)
+        except mavlink2.MAVError as reason:
+            m = _BadData(frame, reason.message)
+            mav.total_receive_errors += 1
+        mav.total_packets_received += 1
+        out.append(m)
+    return out
 
 
 def _flagged_signed(frame: bytes | bytearray) -> bool:

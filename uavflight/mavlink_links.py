@@ -7,6 +7,9 @@ endpoint in ``uavflight.mavlink`` runs the same code over either:
     recv() -> bytes               everything that arrived since the last call, b"" if nothing did
     close() -> None               release the link; later send/recv raise ValueError
 
+A MemoryEnd also has ``recv_chunks() -> list[bytes]``: the same bytes as the chunks they were sent in,
+which lets the endpoint decode whole frames without pymavlink's byte-stream parser.
+
 Neither is thread-safe: the simulator drives every link from one thread.
 """
 
@@ -60,6 +63,16 @@ class MemoryEnd:
         data = b"".join(inbox)
         inbox.clear()
         return data
+
+    def recv_chunks(self) -> list[bytes]:
+        """What recv would join, as the chunks the other end sent, in order; [] if nothing."""
+        if self._closed:
+            raise ValueError("recv on a closed MemoryPipe end")
+        chunks = self._inbox
+        if not chunks:
+            return chunks
+        self._inbox = []
+        return chunks
 
     def pending_bytes(self) -> int:
         """Bytes waiting to be received at this end."""
