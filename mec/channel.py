@@ -28,6 +28,13 @@ from numpy.typing import NDArray
 
 from mec.params import Beamformer, SystemParams
 
+#: From this many worlds on, the channel takes its batched paths: the associated beamformers by Cholesky
+#: solves of the associated columns only (_own_directions; measured crossover about 20 worlds of K = 20,
+#: M = 5 on the 2-core development machine), the CSI error radius by square roots and the realised
+#: SINRs from squared magnitudes. Each gives the small-batch path's numbers to rounding, and below it
+#: the numbers are those of the versions before these paths, bit for bit (the README's figures).
+BATCHED_MIN_WORLDS = 24
+
 
 def _check_xy(name: str, xy_m: NDArray, count: int | None = None) -> NDArray[np.float64]:
     a = np.asarray(xy_m, dtype=np.float64)
@@ -219,12 +226,12 @@ def _csi_error_from_draws(
     # A Gaussian vector is exactly 0 with probability 0; the guard keeps a freak draw from making a NaN.
     if not length.all():
         length[length == 0.0] = 1.0
-    # U^(1/(2A)) with U = 1 - uniform[0, 1) in (0, 1]: for 2A a power of two (A = 4: the eighth root) as
-    # repeated square roots, each correctly rounded and 7x cheaper than a log or an exp here; otherwise
-    # exp(log(U) / (2A)), still without the slow general power. Worked in one array: radius, then
-    # radius / length.
+    # U^(1/(2A)) with U = 1 - uniform[0, 1) in (0, 1], without the slow general power: exp(log(U) / (2A)),
+    # or from BATCHED_MIN_WORLDS worlds on and 2A a power of two (A = 4: the eighth root), repeated square
+    # roots, each correctly rounded and 7x cheaper than a log or an exp here. Worked in one array: radius,
+    # then radius / length.
     scale = np.subtract(1.0, uniforms)
-    if (2 * a) & (2 * a - 1) == 0:
+    if (2 * a) & (2 * a - 1) == 0 and scale.ndim == 3 and scale.shape[0] >= BATCHED_MIN_WORLDS:
         for _ in range((2 * a).bit_length() - 1):
             np.sqrt(scale, out=scale)
     else:
@@ -472,18 +479,13 @@ def associated_beamformers(
     return _unit(_own_directions(h_hat, _by_uav(h_hat), tx, assoc, params))
 
 
-#: From this many worlds on, _own_directions solves for the associated columns only (measured crossover
-#: about 20 worlds of K = 20, M = 5 on the 2-core development machine).
-OWN_SOLVE_MIN_WORLDS = 24
-
-
 def _own_directions(
     h_hat: NDArray, h_cols: NDArray, tx: NDArray, assoc: NDArray, params: SystemParams
 ) -> NDArray[np.complex128]:
     """Unnormalised beamformers (B, K, A) of each UE at its own UAV: R_m_k^-1 h_hat_k,m_k (MMSE) or
     h_hat_k,m_k (MRC), from h_hat (B, K, M, A) and its per-UAV layout h_cols (B, M, A, K).
 
-    R = I + (p / sigma^2) sum_i tx_i h_i h_i^H is Hermitian positive definite. From OWN_SOLVE_MIN_WORLDS
+    R = I + (p / sigma^2) sum_i tx_i h_i h_i^H is Hermitian positive definite. From BATCHED_MIN_WORLDS
     worlds on, numpy (LAPACK) factors each R = L L^H and only the B K associated right-hand sides are
     solved, by two triangular solves vectorised across the batch (numpy has no batched triangular
     solve): at B = 256 that is 2.2 ms a slot against 3.1 ms for inverting R and multiplying all B M K
@@ -492,7 +494,7 @@ def _own_directions(
     (1e-14 at K = 20; up to 1e-11 where few transmitters leave R ill-conditioned).
     """
     b, k, m, a = h_hat.shape
-    if params.channel.beamformer is Beamformer.MRC or b < OWN_SOLVE_MIN_WORLDS:
+    if params.channel.beamformer is Beamformer.MRC or b < BATCHED_MIN_WORLDS:
         directions = _beamformer_directions(h_cols, tx, params)  # (B, M, A, K)
         # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
         own_uav = np.arange(b)[:, None] * m + assoc
@@ -527,20 +529,37 @@ def _own_directions(
 
 
 def _sinr(
-    gains: NDArray, eps_own: NDArray, eps_other: NDArray, others: NDArray, params: SystemParams
+    gains: NDArray,
+    eps_own: NDArray | None,
+    eps_other: NDArray | None,
+    others: NDArray,
+    params: SystemParams,
 ) -> NDArray[np.float64]:
-    """Worst-case SINR (..., K) of row k from |w_k^H h_i| (..., K, K) [k, i], over the interferers
-    `others` (..., K, K). eps_own (..., K): the radius of k's own link; eps_other (broadcasting to gains):
-    the radius of i's link at k's UAV."""
+    """SINR (..., K) of row k from |w_k^H h_i| (..., K, K) [k, i], over the interferers `others` (..., K, K).
+
+    eps_own (..., K): the radius of k's own link; eps_other (broadcasting to gains): the radius of i's
+    link at k's UAV. None for both: no error terms.
+    """
     ch = params.channel
     own = np.diagonal(gains, axis1=-2, axis2=-1)
-    signal_amp = np.maximum(own - eps_own, 0.0)
-    interferer_amp = gains + eps_other
+    if eps_own is None:
+        signal_amp, interferer_amp = own, gains
+    else:
+        signal_amp = np.maximum(own - eps_own, 0.0)
+        interferer_amp = gains + eps_other
     # Masked by a product, not a selection: the same terms (a gain is finite and >= 0, so x * 0 = +0).
     power = interferer_amp * interferer_amp
     power *= others
     interference = ch.ue_tx_power_w * power.sum(axis=-1)
     return ch.ue_tx_power_w * signal_amp * signal_amp / (interference + ch.noise_power_w)
+
+
+def _realised_sinr(products: NDArray[np.complex128], others: NDArray, params: SystemParams) -> NDArray[np.float64]:
+    """_sinr without error terms from the products w_k^H h_i (B, K, K); from BATCHED_MIN_WORLDS worlds on
+    through their squared magnitudes, which skips a hypot and a square root per entry."""
+    if products.shape[0] >= BATCHED_MIN_WORLDS:
+        return _sinr_without_error(_squared_magnitudes(products), others, params)
+    return _sinr(np.abs(products), None, None, others, params)
 
 
 def _sinr_without_error(power: NDArray, others: NDArray, params: SystemParams) -> NDArray[np.float64]:
@@ -594,13 +613,10 @@ def _full_sinr(w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: ND
     h = _check_channel("h", h, params)
     w, eps = _check_w_and_eps(w, h, eps_abs, h.shape)
     tx = _check_transmitting(transmitting, h.shape[0], h.shape[1])
-    products = np.matmul(np.conj(np.moveaxis(w, 2, 1)), np.moveaxis(h, 1, -1))  # (B, M, K, K) [k, i]
-    if eps is None:
-        sinr = _sinr_without_error(_squared_magnitudes(products), _interferers(tx), params)
-    else:
-        eps_m = np.swapaxes(eps, 1, 2)  # (B, M, K)
-        sinr = _sinr(np.abs(products), eps_m, eps_m[:, :, None, :], _interferers(tx), params)
-    return np.swapaxes(sinr, 1, 2)
+    gains = np.abs(np.matmul(np.conj(np.moveaxis(w, 2, 1)), np.moveaxis(h, 1, -1)))  # (B, M, K, K) [k, i]
+    eps_m = None if eps is None else np.swapaxes(eps, 1, 2)  # (B, M, K)
+    eps_other = None if eps_m is None else eps_m[:, :, None, :]
+    return np.swapaxes(_sinr(gains, eps_m, eps_other, _interferers(tx), params), 1, 2)
 
 
 def worst_case_sinr(
@@ -640,7 +656,7 @@ def associated_sinr(
     products = _associated_products(_placed_conjugates(w, assoc, m), h)
     others = _interferers(tx)[:, 0]
     if eps is None:
-        return _sinr_without_error(_squared_magnitudes(products), others, params)
+        return _realised_sinr(products, others, params)
     eps_own, eps_other = _radii_at_association(eps, assoc)
     return _sinr(np.abs(products), eps_own, eps_other, others, params)
 
@@ -668,7 +684,7 @@ def associated_sinr_pair(
     eps_other = channel.eps_by_uav.reshape(b * m, k).take(own_uav.ravel(), axis=0).reshape(b, k, k)
     eps_own = np.diagonal(eps_other, axis1=1, axis2=2)
     worst = _sinr(np.abs(_associated_products(placed, h_hat)), eps_own, eps_other, others, params)
-    realised = _sinr_without_error(_squared_magnitudes(_associated_products(placed, h_true)), others, params)
+    realised = _realised_sinr(_associated_products(placed, h_true), others, params)
     return worst, realised
 
 

@@ -162,8 +162,8 @@ def test_csi_error_stays_in_the_ball_and_fills_it() -> None:
     np.testing.assert_allclose(cov, np.eye(8) * np.trace(cov) / 8, atol=0.01)
 
 
-def test_csi_error_radius_for_an_array_whose_2a_is_no_power_of_two() -> None:
-    # A = 3 (a 3 x 1 array): the radius takes U^(1/6) through log and exp, not square roots.
+def test_csi_error_fills_the_ball_of_a_three_antenna_array() -> None:
+    # A = 3 (a 3 x 1 array): uniform in the 2A = 6 dimensional ball, P(ratio <= t) = t^6.
     params = _params(1, 1, antennas_x=3, antennas_y=1)
     rng = np.random.default_rng(4)
     h_hat = np.broadcast_to(np.array([1.0 + 2.0j, -0.5j, 0.3]), (4000, 1, 1, 3)).copy()
@@ -345,26 +345,40 @@ def test_associated_versions_equal_the_full_ones() -> None:
     np.testing.assert_allclose(associated_sinr(w_own, state.h_true, assoc, tx, params), real, rtol=1e-10)
 
 
+def _batched_paths(threshold: int, fn, *args):
+    """fn(*args) with mec.channel.BATCHED_MIN_WORLDS set to threshold (1: the batched paths at any B)."""
+    saved = mec.channel.BATCHED_MIN_WORLDS
+    try:
+        mec.channel.BATCHED_MIN_WORLDS = threshold
+        return fn(*args)
+    finally:
+        mec.channel.BATCHED_MIN_WORLDS = saved
+
+
 @given(st.integers(0, 10_000), st.integers(1, 4), st.integers(1, 8), st.integers(1, 4))
-def test_the_associated_solve_gives_the_inverse_s_beamformers(seed: int, b: int, k: int, m: int) -> None:
-    # The Cholesky solve of the associated columns (taken from OWN_SOLVE_MIN_WORLDS worlds on) against
-    # beamformers()' inversion of R for every column: two roundings of one beamformer, which differ by
-    # up to 8.5e-12 over 1,500 random small worlds (few transmitters leave R ill-conditioned).
-    params, _, _, state, tx = _world(seed, b=b, k=k, m=m)
+def test_the_batched_paths_give_the_small_batch_numbers_to_rounding(seed: int, b: int, k: int, m: int) -> None:
+    # The Cholesky solve of the associated columns against beamformers()' inversion of R for every
+    # column: two roundings of one beamformer, which differ by up to 8.5e-12 over 1,500 random small
+    # worlds (few transmitters leave R ill-conditioned). The CSI radius by square roots and the realised
+    # SINR from squared magnitudes against exp(log) and np.abs.
+    params, ue, uav, state, tx = _world(seed, b=b, k=k, m=m)
     assoc = np.random.default_rng(seed).integers(0, m, size=(b, k))
     w = beamformers(state.h_hat, tx, params)
     b_idx, k_idx = np.indices(assoc.shape)
-    saved = mec.channel.OWN_SOLVE_MIN_WORLDS
-    try:
-        mec.channel.OWN_SOLVE_MIN_WORLDS = 1
-        solved = associated_beamformers(state.h_hat, tx, assoc, params)
-    finally:
-        mec.channel.OWN_SOLVE_MIN_WORLDS = saved
+    solved = _batched_paths(1, associated_beamformers, state.h_hat, tx, assoc, params)
     np.testing.assert_allclose(solved, w[b_idx, k_idx, assoc], rtol=0, atol=1e-10)
+    draws = draw_channel_randoms(np.random.default_rng(seed), (b, k, m), params)
+    small, batched = (
+        _batched_paths(t, channel_state_from_draws, params, ue, uav, uav + 3.0, draws) for t in (10**9, 1)
+    )
+    np.testing.assert_allclose(batched.h_true, small.h_true, rtol=1e-13)
+    pairs = [_batched_paths(t, associated_sinr_pair, small, tx, assoc, params) for t in (10**9, 1)]
+    np.testing.assert_allclose(pairs[1][0], pairs[0][0], rtol=1e-8)
+    np.testing.assert_allclose(pairs[1][1], pairs[0][1], rtol=1e-8)
 
 
 def test_many_worlds_take_the_solve_and_match_the_full_versions() -> None:
-    b = mec.channel.OWN_SOLVE_MIN_WORLDS
+    b = mec.channel.BATCHED_MIN_WORLDS
     params, _, _, state, tx = _world(5, b=b, k=7, m=3)
     assoc = np.random.default_rng(5).integers(0, 3, size=(b, 7))
     w = beamformers(state.h_hat, tx, params)
