@@ -554,7 +554,9 @@ def _sinr(
     return ch.ue_tx_power_w * signal_amp * signal_amp / (interference + ch.noise_power_w)
 
 
-def _realised_sinr(products: NDArray[np.complex128], others: NDArray, params: SystemParams) -> NDArray[np.float64]:
+def _realised_sinr(
+    products: NDArray[np.complex128], others: NDArray, params: SystemParams
+) -> NDArray[np.float64]:
     """_sinr without error terms from the products w_k^H h_i (B, K, K); from BATCHED_MIN_WORLDS worlds on
     through their squared magnitudes, which skips a hypot and a square root per entry."""
     if products.shape[0] >= BATCHED_MIN_WORLDS:
@@ -609,7 +611,9 @@ def _check_eps(eps_abs: NDArray, shape: tuple[int, ...]) -> NDArray[np.float64]:
     return eps
 
 
-def _full_sinr(w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: NDArray, params: SystemParams) -> NDArray:
+def _full_sinr(
+    w: NDArray, h: NDArray, eps_abs: NDArray | None, transmitting: NDArray, params: SystemParams
+) -> NDArray:
     h = _check_channel("h", h, params)
     w, eps = _check_w_and_eps(w, h, eps_abs, h.shape)
     tx = _check_transmitting(transmitting, h.shape[0], h.shape[1])

@@ -511,11 +511,19 @@ def test_memory_pipe_order_copy_and_close():
     assert pipe.vehicle.recv() == b"abcdef"
     assert pipe.vehicle.recv() == b""
     assert pipe.ground.recv() == b"up"
+    # The same bytes as the chunks they were sent in, each chunk once.
+    assert pipe.vehicle.recv_chunks() == []
+    pipe.ground.send(bytearray(b"gh"))
+    pipe.ground.send(b"ijk")
+    assert pipe.vehicle.recv_chunks() == [b"gh", b"ijk"]
+    assert pipe.vehicle.recv_chunks() == [] and pipe.vehicle.recv() == b""
     pipe.ground.close()
     with pytest.raises(ValueError, match="closed"):
         pipe.ground.send(b"x")
     with pytest.raises(ValueError, match="closed"):
         pipe.ground.recv()
+    with pytest.raises(ValueError, match="closed"):
+        pipe.ground.recv_chunks()
 
 
 def test_udp_delivers_a_bounded_number_of_frames_in_order():

@@ -431,21 +431,21 @@ class MavEndpoint:
 
 
 def _decode_whole_frames(mav: Any, chunks: list[bytes]) -> list:
-    """The messages pymavlink's parse_buffer would make of the chunks joined, for chunks that are each
-    one whole frame (a MemoryPipe's): such a chunk goes straight to MAVLink.decode, with the counters and
-    the robust-parsing outcome that MAVLink.parse_char gives it, which saves its byte-stream parser's
-    7 us a frame (a third of a frame's parse). Any other chunk, or any chunk while pymavlink holds
-    the start of a frame, goes through parse_buffer itself; a test holds the two to the same messages
-    and counters on random mixes of good, corrupt, foreign and cut frames."""
+    """The messages, and the counters, that pymavlink's parse_buffer gives these chunks one at a time,
+    for chunks that are mostly one whole frame each (a MemoryPipe's). Such a chunk goes straight to
+    MAVLink.decode, with the bookkeeping and the robust-parsing outcome that MAVLink.parse_char gives
+    it, which skips the byte-stream parser's 7 us a frame (a third of a frame's parse). Any other chunk,
+    or any chunk while pymavlink holds the start of a frame, goes through parse_buffer itself. A test
+    holds the two to the same messages and counters on random mixes of good, signed, corrupt, cut and
+    junk chunks."""
     out: list = []
     for chunk in chunks:
         n = len(chunk)
-        flags = chunk[2] if n > 2 else -1
         whole = (
             n >= _V2_FRAME_OVERHEAD
             and chunk[0] == mavlink2.PROTOCOL_MARKER_V2
-            and flags & ~mavlink2.MAVLINK_IFLAG_SIGNED == 0
-            and n == chunk[1] + _V2_FRAME_OVERHEAD + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if flags else 0)
+            and chunk[2] & ~mavlink2.MAVLINK_IFLAG_SIGNED == 0
+            and n == chunk[1] + _V2_FRAME_OVERHEAD + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if chunk[2] else 0)
         )
         if not whole or mav.buf_len() != 0:
             got = mav.parse_buffer(chunk)

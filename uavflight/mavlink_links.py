@@ -70,7 +70,7 @@ class MemoryEnd:
             raise ValueError("recv on a closed MemoryPipe end")
         chunks = self._inbox
         if not chunks:
-            return chunks
+            return []
         self._inbox = []
         return chunks
 
