@@ -2,7 +2,8 @@
 
 Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
   mavlink  mavlink.encode_frames_per_s, mavlink.parse_frames_per_s (SET_POSITION_TARGET_LOCAL_NED through
-           pymavlink over an in-memory pipe)
+           pymavlink over an in-memory pipe, whole frames to MAVLink.decode), mavlink.parse_stream_frames_per_s
+           (the same frames as one byte stream through pymavlink's parser, as a UDP link or a tlog gives them)
   flight   flight.{ideal,ruckig}.uav_slots_per_s for B = 8 worlds x M = 5 UAVs, random commands;
            flight.ruckig.workers2.uav_slots_per_s with two worker processes; flight.ruckig.frames_per_uav_slot;
            flight.ruckig.share.{ruckig,mavlink,physics,filter}: the share of an in-process slot spent in
@@ -76,7 +77,27 @@ def bench_mavlink(seconds: float) -> dict[str, float]:
     dec = got / (time.perf_counter() - start)
     if got != 20_000:
         raise RuntimeError(f"the parser returned {got} of 20000 frames")
-    return {"mavlink.encode_frames_per_s": enc, "mavlink.parse_frames_per_s": dec}
+    # The same frames as one byte stream (what a UDP link or a tlog gives): pymavlink's stream parser.
+    for _ in range(2000):
+        encode()
+    stream = mav.MavEndpoint(_ByteStream(pipe.vehicle), 1, mav.VEHICLE_COMPID)
+    start = time.perf_counter()
+    got = len(stream.poll())
+    stream_dec = got / (time.perf_counter() - start)
+    if got != 20_000:
+        raise RuntimeError(f"the stream parser returned {got} of 20000 frames")
+    return {
+        "mavlink.encode_frames_per_s": enc,
+        "mavlink.parse_frames_per_s": dec,
+        "mavlink.parse_stream_frames_per_s": stream_dec,
+    }
+
+
+class _ByteStream:
+    """A MemoryEnd seen as a plain byte link (no recv_chunks), so its endpoint uses the stream parser."""
+
+    def __init__(self, end: object) -> None:
+        self.send, self.recv, self.close = end.send, end.recv, end.close
 
 
 def bench_flight(seconds: float, quick: bool) -> dict[str, float]:

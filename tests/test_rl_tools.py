@@ -21,6 +21,7 @@ def test_bench_quick_prints_every_section_as_json():
     for key in (
         "mavlink.encode_frames_per_s",
         "mavlink.parse_frames_per_s",
+        "mavlink.parse_stream_frames_per_s",
         "flight.ideal.uav_slots_per_s",
         "flight.ruckig.uav_slots_per_s",
         "flight.ruckig.share.mavlink",
