@@ -70,34 +70,25 @@ def bench_mavlink(seconds: float) -> dict[str, float]:
 
     enc = _rate(encode, seconds)
     pipe.vehicle.recv()  # drop what the encoder timing sent
-    for _ in range(2000):
-        encode()
-    start = time.perf_counter()
-    got = len(vehicle.poll())
-    dec = got / (time.perf_counter() - start)
-    if got != 20_000:
-        raise RuntimeError(f"the parser returned {got} of 20000 frames")
+
+    def parse_rate(endpoint: mav.MavEndpoint) -> float:
+        for _ in range(2000):
+            encode()
+        start = time.perf_counter()
+        got = len(endpoint.poll())
+        rate = got / (time.perf_counter() - start)
+        if got != 20_000:
+            raise RuntimeError(f"the parser returned {got} of 20000 frames")
+        return rate
+
+    dec = parse_rate(vehicle)
     # The same frames as one byte stream (what a UDP link or a tlog gives): pymavlink's stream parser.
-    for _ in range(2000):
-        encode()
-    stream = mav.MavEndpoint(_ByteStream(pipe.vehicle), 1, mav.VEHICLE_COMPID)
-    start = time.perf_counter()
-    got = len(stream.poll())
-    stream_dec = got / (time.perf_counter() - start)
-    if got != 20_000:
-        raise RuntimeError(f"the stream parser returned {got} of 20000 frames")
+    stream_dec = parse_rate(mav.MavEndpoint(mav.ByteStream(pipe.vehicle), 1, mav.VEHICLE_COMPID))
     return {
         "mavlink.encode_frames_per_s": enc,
         "mavlink.parse_frames_per_s": dec,
         "mavlink.parse_stream_frames_per_s": stream_dec,
     }
-
-
-class _ByteStream:
-    """A MemoryEnd seen as a plain byte link (no recv_chunks), so its endpoint uses the stream parser."""
-
-    def __init__(self, end: object) -> None:
-        self.send, self.recv, self.close = end.send, end.recv, end.close
 
 
 def bench_flight(seconds: float, quick: bool) -> dict[str, float]:

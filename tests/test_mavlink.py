@@ -399,22 +399,6 @@ def test_corrupt_and_unknown_frames_are_counted():
     assert vehicle.stats.frames_ok > 2 and vehicle.stats.junk_bytes > 0
 
 
-class _StreamOnly:
-    """A link without recv_chunks: the endpoint falls back to pymavlink's byte-stream parser."""
-
-    def __init__(self, end):
-        self._end = end
-
-    def send(self, data):
-        self._end.send(data)
-
-    def recv(self):
-        return self._end.recv()
-
-    def close(self):
-        self._end.close()
-
-
 def _chunk_pool() -> list[bytes]:
     plain = ml.mavlink2.MAVLink(None, 255, 190)
     frames = [sample_setpoint(time_boot_ms=k).pack(plain) for k in range(3)]
@@ -467,8 +451,8 @@ def test_whole_frame_decoding_gives_the_stream_parser_s_messages_and_counters(ch
 
     pipes = [ml.MemoryPipe() for _ in range(3)]
     fast = ml.MavEndpoint(pipes[0].vehicle, 1, 1, signing=signing_config())
-    per_chunk = ml.MavEndpoint(_StreamOnly(pipes[1].vehicle), 1, 1, signing=signing_config())
-    joined = ml.MavEndpoint(_StreamOnly(pipes[2].vehicle), 1, 1, signing=signing_config())
+    per_chunk = ml.MavEndpoint(ml.ByteStream(pipes[1].vehicle), 1, 1, signing=signing_config())
+    joined = ml.MavEndpoint(ml.ByteStream(pipes[2].vehicle), 1, 1, signing=signing_config())
 
     def seen(msgs):
         return [(type(m).__name__, bytes(m.get_msgbuf()), m.get_signed()) for m in msgs]

@@ -10,7 +10,7 @@ What is here:
     on one link, with optional signing and an optional tlog recorder;
   * ``SigningConfig``: MAVLink 2 message signing (pymavlink's implementation), keyed from a file.
 
-The byte transports live in ``uavflight.mavlink_links`` (MemoryPipe, UdpLink) and the tlog in
+The byte transports live in ``uavflight.mavlink_links`` (MemoryPipe, UdpLink, ByteStream) and the tlog in
 ``uavflight.tlog`` (TlogWriter, read_tlog); both are re-exported here.
 
 Units on the wire, as MAVLink defines them: ms (time_boot_ms), m, m/s, m/s/s and rad, rad/s in the float
@@ -43,7 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uavflight.checks import require_int_at_least
 from uavflight.frames import GeoHome, ned_to_geodetic
-from uavflight.mavlink_links import Link, MemoryEnd, MemoryPipe, UdpLink
+from uavflight.mavlink_links import ByteStream, Link, MemoryEnd, MemoryPipe, UdpLink
 from uavflight.tlog import TlogWriter, read_tlog
 
 __all__ = [
@@ -57,6 +57,7 @@ __all__ = [
     "TYPE_MASK_POS_VEL_ACC",
     "TYPE_MASK_VEL_ONLY",
     "VEHICLE_COMPID",
+    "ByteStream",
     "Link",
     "LinkStats",
     "MavEndpoint",

@@ -8,7 +8,8 @@ endpoint in ``uavflight.mavlink`` runs the same code over either:
     close() -> None               release the link; later send/recv raise ValueError
 
 A MemoryEnd also has ``recv_chunks() -> list[bytes]``: the same bytes as the chunks they were sent in,
-which lets the endpoint decode whole frames without pymavlink's byte-stream parser.
+which lets the endpoint decode whole frames without pymavlink's byte-stream parser. ``ByteStream`` hides
+it, for an endpoint that should parse the pipe's bytes as a stream, as it would a UDP link's.
 
 Neither is thread-safe: the simulator drives every link from one thread.
 """
@@ -82,6 +83,15 @@ class MemoryEnd:
         """Close this end; bytes still queued for it are dropped. Closing twice is allowed."""
         self._closed = True
         self._inbox.clear()
+
+
+class ByteStream:
+    """A link seen through send / recv / close only (no recv_chunks): its endpoint parses a byte stream."""
+
+    __slots__ = ("close", "recv", "send")
+
+    def __init__(self, link: Link) -> None:
+        self.send, self.recv, self.close = link.send, link.recv, link.close
 
 
 class MemoryPipe:
