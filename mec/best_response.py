@@ -1,9 +1,13 @@
 """What the paper's rewards prefer, by brute force: every agent's best response in each slot.
 
     python -m mec.best_response [--seed S] [--slots N] [--objective own|team] [--penalty hinge|ceiling]
-                                [--placement start|centroids] [--ues K] [--uavs M] [--json]
+                                [--placement start|centroids] [--ues K] [--uavs M] [--config FILE]
+                                [--set PATH=VALUE] [--json]
 
-The question it answers: does a policy that maximised the rewards of MODEL.md meet more deadlines than
+(the scenario flags, --config and --set are those of mec.cli; they reach env.params, and --penalty is
+--set env.params.reward.penalty_shape)
+
+The question it answers: does a policy that maximised the rewards of docs/model.md meet more deadlines than
 the heuristic of mec.heuristic? Training on those rewards heads for their best responses, so these show
 where a perfect learner of them would land. The world is mec.inspect's (same seed, same draws, the UAVs
 hovering, flight energy P(0) * slot), with the UAVs at their drawn starts (``Placement.START``, where the
@@ -41,6 +45,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.channel import ChannelState, draw_channel_state
+from mec.cli import (
+    add_config_arguments,
+    add_scenario_arguments,
+    apply_scenario_arguments,
+    apply_set_arguments,
+    load_config,
+    run_cli,
+)
 from mec.heuristic import heuristic_decisions, nearest_uav, served_centroids
 from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
 from mec.params import PenaltyShape, SystemParams
@@ -261,19 +273,15 @@ def _format(figures: dict[str, Any], params: SystemParams, seed: int, config: Be
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
+#: Where --set and --config reach in this CLI (mec.cli): the system parameters only; the UAVs hover.
+CONFIG_ROOT = "env.params"
+
+
+def build_parser() -> argparse.ArgumentParser:
     defaults = SystemParams()
     parser = argparse.ArgumentParser(prog="python -m mec.best_response", description=__doc__.split("\n")[0])
-    parser.add_argument("--seed", type=int, default=0, help="random seed (>= 0), default 0")
-    parser.add_argument(
-        "--slots", type=int, default=defaults.scenario.num_slots, help="N, slots (>= 1), default %(default)s"
-    )
-    parser.add_argument(
-        "--ues", type=int, default=defaults.num_ues, help="K, number of UEs (>= 1), default %(default)s"
-    )
-    parser.add_argument(
-        "--uavs", type=int, default=defaults.num_uavs, help="M, number of UAVs (>= 1), default %(default)s"
-    )
+    add_scenario_arguments(parser)
+    add_config_arguments(parser, root=CONFIG_ROOT)
     parser.add_argument(
         "--objective",
         choices=[o.value for o in Objective],
@@ -283,8 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--penalty",
         choices=[p.value for p in PenaltyShape],
-        default=defaults.reward.penalty_shape.value,
-        help="how P(r, p, q) reads the paper's bracket (mec.params.PenaltyShape; default %(default)s)",
+        help="how P(r, p, q) reads the paper's bracket (mec.params.PenaltyShape; default "
+        f"{defaults.reward.penalty_shape.value}, or --config's); --set env.params.reward.penalty_shape says the same",
     )
     parser.add_argument(
         "--placement",
@@ -293,28 +301,33 @@ def main(argv: list[str] | None = None) -> int:
         help="start: the UAVs hover at their drawn starts; centroids: at their UEs' centroids (default %(default)s)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    args = parser.parse_args(argv)
-    for flag, value, minimum in (
-        ("--seed", args.seed, 0),
-        ("--slots", args.slots, 1),
-        ("--ues", args.ues, 1),
-        ("--uavs", args.uavs, 1),
-    ):
-        if value < minimum:
-            parser.error(f"argument {flag}: must be >= {minimum}, got {value}")
-    scenario = dataclasses.replace(defaults.scenario, num_ues=args.ues, num_uavs=args.uavs, num_slots=args.slots)
-    reward = dataclasses.replace(defaults.reward, penalty_shape=PenaltyShape(args.penalty))
-    params = dataclasses.replace(defaults, scenario=scenario, reward=reward)
+    return parser
+
+
+def params_from_args(args: argparse.Namespace) -> SystemParams:
+    """The system parameters the arguments describe (ValueError naming the flag or file that does not fit)."""
+    params = load_config(args, SystemParams, SystemParams(), root=CONFIG_ROOT)
+    params = apply_scenario_arguments(params, args, root=CONFIG_ROOT)
+    if args.penalty is not None:
+        params = dataclasses.replace(
+            params, reward=dataclasses.replace(params.reward, penalty_shape=PenaltyShape(args.penalty))
+        )
+    return apply_set_arguments(params, args, root=CONFIG_ROOT)
+
+
+def _run(args: argparse.Namespace) -> int:
+    params = params_from_args(args)
     config = BestResponseConfig(objective=Objective(args.objective), placement=Placement(args.placement))
-    try:
-        figures = run_best_response(params, args.seed, config)
-    except ValueError as exc:  # e.g. more UAVs than the region holds at d_min apart
-        parser.error(str(exc))
+    figures = run_best_response(params, args.seed, config)  # a ValueError when, e.g., the region holds fewer UAVs
     if args.json:
         print(json.dumps(figures, allow_nan=False))
     else:
         print(_format(figures, params, args.seed, config))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
-"""The uplink of MODEL.md "Channel": Rician UPA channels, bounded CSI error, receive beamformers, SINR.
+"""The uplink of docs/model.md "Channel": Rician UPA channels, bounded CSI error, receive beamformers, SINR.
 
 Shapes: B worlds, K UEs, M UAVs, A = antennas_x * antennas_y antennas. A channel array is (B, K, M, A):
 entry [b, k, m] is UE k's channel to UAV m's array in world b. Every UE transmits at p_k,max on the one
 shared band (Table I), so the interference at UAV m is the sum over all transmitting UEs' channels to m
 (errata: h_{i,m}, not h_{i,j}).
 
-Geometry (MODEL.md, the paper's eq. for the AoDs, implemented as written):
+Geometry (docs/model.md, the paper's eq. for the AoDs, implemented as written):
     sin(omega_bar) = H / d3,  cos(phi) = (y_m - y_k) / r,
 with r the horizontal and d3 the 3-D distance. phi = arccos(.) lies in [0, pi], so sin(phi) = |x_m - x_k| / r
 >= 0: the paper's azimuth does not tell a UE east of the UAV from its mirror image west of it. A UE
@@ -27,13 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.params import Beamformer, SystemParams
-
-#: From this many worlds on, the channel takes its batched paths: the associated beamformers by Cholesky
-#: solves of the associated columns only (_own_directions; measured crossover about 20 worlds of K = 20,
-#: M = 5 on the 2-core development machine), the CSI error radius by square roots and the realised
-#: SINRs from squared magnitudes. Each gives the small-batch path's numbers to rounding, and below it
-#: the numbers are those of the versions before these paths, bit for bit (the README's figures).
-BATCHED_MIN_WORLDS = 24
+from mec.streams import WorldRngs, fill_normal, fill_uniform
 
 
 def _check_xy(name: str, xy_m: NDArray, count: int | None = None) -> NDArray[np.float64]:
@@ -105,7 +99,7 @@ def upa_response(ue_xy_m: NDArray, uav_xy_m: NDArray, params: SystemParams) -> N
     """LoS steering vectors h^L: (B, K, M, A) complex, entries of modulus 1.
 
     ue_xy_m: (B, K, 2), uav_xy_m: (B, M, 2), metres. Element (a_x, a_y) (zero-based) sits at index
-    a_x * antennas_y + a_y (the Kronecker product a_x-vector (x) a_y-vector of MODEL.md) and has phase
+    a_x * antennas_y + a_y (the Kronecker product a_x-vector (x) a_y-vector of docs/model.md) and has phase
     -2 pi (b / lambda) sin(omega_bar) (a_x cos(phi) + a_y sin(phi)).
     """
     return _upa_from_geometry(*_geometry(ue_xy_m, uav_xy_m, params), params)
@@ -226,12 +220,11 @@ def _csi_error_from_draws(
     # A Gaussian vector is exactly 0 with probability 0; the guard keeps a freak draw from making a NaN.
     if not length.all():
         length[length == 0.0] = 1.0
-    # U^(1/(2A)) with U = 1 - uniform[0, 1) in (0, 1], without the slow general power: exp(log(U) / (2A)),
-    # or from BATCHED_MIN_WORLDS worlds on and 2A a power of two (A = 4: the eighth root), repeated square
-    # roots, each correctly rounded and 7x cheaper than a log or an exp here. Worked in one array: radius,
-    # then radius / length.
+    # U^(1/(2A)) with U = 1 - uniform[0, 1) in (0, 1], without the slow general power: for 2A a power of
+    # two (A = 4: the eighth root) repeated square roots, each correctly rounded and 7x cheaper than a log
+    # or an exp here, else exp(log(U) / (2A)). Worked in one array: radius, then radius / length.
     scale = np.subtract(1.0, uniforms)
-    if (2 * a) & (2 * a - 1) == 0 and scale.ndim == 3 and scale.shape[0] >= BATCHED_MIN_WORLDS:
+    if (2 * a) & (2 * a - 1) == 0:
         for _ in range((2 * a).bit_length() - 1):
             np.sqrt(scale, out=scale)
     else:
@@ -274,15 +267,17 @@ class ChannelDraws:
             )
 
 
-def draw_channel_randoms(
-    rng: np.random.Generator, shape: tuple[int, int, int], params: SystemParams
-) -> ChannelDraws:
-    """One slot's channel randoms for links of shape (B, K, M): fading, then the errors' directions and radii."""
+def draw_channel_randoms(rng: WorldRngs, shape: tuple[int, int, int], params: SystemParams) -> ChannelDraws:
+    """One slot's channel randoms for links of shape (B, K, M): fading, then the errors' directions and radii.
+
+    rng: world i's own generator for each world, or one for all (mec.streams); world i draws its K M A 2
+    fading normals, its K M A 2 direction normals and its K M radius uniforms, in that order.
+    """
     _check_link_shape(shape)
     a = params.channel.num_antennas
-    fading = rng.standard_normal((*shape, a, 2))
-    direction = rng.standard_normal((*shape, a, 2))
-    return ChannelDraws(fading, direction, rng.uniform(size=shape))
+    fading = fill_normal(rng, np.empty((*shape, a, 2)))
+    direction = fill_normal(rng, np.empty((*shape, a, 2)))
+    return ChannelDraws(fading, direction, fill_uniform(rng, np.empty(shape)))
 
 
 @dataclass(frozen=True)
@@ -326,6 +321,15 @@ class ChannelState:
     def eps_by_uav(self) -> NDArray[np.float64]:
         """eps_abs laid out (B, M, K), C-contiguous: row [b, m] holds every UE's error radius at UAV m."""
         return np.ascontiguousarray(np.swapaxes(self.eps_abs, 1, 2), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class EstimatedCsi:
+    """What a planner knows of a slot's channels: ChannelState's h_hat (B, K, M, A) and eps_abs (B, K, M),
+    without the realised channel."""
+
+    h_hat: NDArray[np.complex128]
+    eps_abs: NDArray[np.float64]
 
 
 def _by_uav(h_hat: NDArray) -> NDArray[np.complex128]:
@@ -469,8 +473,8 @@ def associated_beamformers(
 ) -> NDArray[np.complex128]:
     """w_k,m_k of beamformers() at each UE's associated UAV m_k = association[b, k]: (B, K, A).
 
-    The same beamformers, solved for the associated columns only (_own_directions): equal to
-    beamformers() up to rounding (a Cholesky solve where beamformers() inverts).
+    The columns of beamformers()' inversion at the associated UAVs (_own_directions), unit-normed the
+    same way: beamformers()' numbers there.
     """
     h_hat = _check_channel("h_hat", h_hat, params)
     b, k, m, _ = h_hat.shape
@@ -485,47 +489,18 @@ def _own_directions(
     """Unnormalised beamformers (B, K, A) of each UE at its own UAV: R_m_k^-1 h_hat_k,m_k (MMSE) or
     h_hat_k,m_k (MRC), from h_hat (B, K, M, A) and its per-UAV layout h_cols (B, M, A, K).
 
-    R = I + (p / sigma^2) sum_i tx_i h_i h_i^H is Hermitian positive definite. From BATCHED_MIN_WORLDS
-    worlds on, numpy (LAPACK) factors each R = L L^H and only the B K associated right-hand sides are
-    solved, by two triangular solves vectorised across the batch (numpy has no batched triangular
-    solve): at B = 256 that is 2.2 ms a slot against 3.1 ms for inverting R and multiplying all B M K
-    columns, as beamformers() does. Below it the ~40 array operations of the solves cost more than they
-    save, and the columns come from beamformers()' inversion. Both give the same beamformers to rounding
-    (1e-14 at K = 20; up to 1e-11 where few transmitters leave R ill-conditioned).
+    The columns of beamformers()' inversion, picked. Solving for the associated columns only (a Cholesky
+    factor of each R and two triangular solves vectorised across the batch) was tried: at B = 256 it is
+    2.8 ms a slot against 3.6 ms, but at the batch sizes training uses (n_envs 1 to 8) its ~40 array
+    operations cost 118 us against 58 us at B = 1 and 141 against 84 at B = 4 (2-core development
+    machine), and one path for every batch size keeps a world's numbers independent of its batch.
     """
     b, k, m, a = h_hat.shape
-    if params.channel.beamformer is Beamformer.MRC or b < BATCHED_MIN_WORLDS:
-        directions = _beamformer_directions(h_cols, tx, params)  # (B, M, A, K)
-        # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
-        own_uav = np.arange(b)[:, None] * m + assoc
-        picks = (own_uav * (a * k) + np.arange(k))[..., None] + k * np.arange(a)
-        return directions.reshape(-1).take(picks)
-    ch = params.channel
-    # R / sigma^2 keeps the matrix near the identity's scale instead of ~1e-12 W.
-    weighted = h_cols * np.sqrt((ch.ue_tx_power_w / ch.noise_power_w) * tx)[:, None, None, :]
-    # weighted @ weighted^H with the conjugate made in its own layout: BLAS reads the transpose as is.
-    cov = np.matmul(weighted, np.swapaxes(np.conj(weighted), -1, -2))
-    cov += np.eye(a)
-    # Entry [i, j] of every (world, UAV)'s factor as one row of B M values, for the solves below.
-    lower = np.linalg.cholesky(cov).reshape(b * m, a * a).T
-    own = (np.arange(b)[:, None] * m + assoc).ravel()
-    lo = np.take(lower, own, axis=1).reshape(a, a, b * k)
-    inv_d = 1.0 / np.einsum("iin->in", lo).real
-    # Row (b k m_k) of the flat (B K M, A) channels: UE k's channel to its own UAV, as columns.
-    rhs = np.take(h_hat.reshape(b * k * m, a), np.arange(b * k) * m + assoc.ravel(), axis=0).T
-    y: list[NDArray] = []
-    for i in range(a):  # L y = h
-        s = rhs[i]
-        for q in range(i):
-            s = s - lo[i, q] * y[q]
-        y.append(s * inv_d[i])
-    x: list[NDArray] = [y[0]] * a
-    for i in reversed(range(a)):  # L^H x = y
-        s = y[i]
-        for q in range(i + 1, a):
-            s = s - np.conj(lo[q, i]) * x[q]
-        x[i] = s * inv_d[i]
-    return np.stack(x, axis=-1).reshape(b, k, a)
+    directions = _beamformer_directions(h_cols, tx, params)  # (B, M, A, K)
+    # Column k of block (b, m_k): element [b, m_k, a, k] of directions, for every a.
+    own_uav = np.arange(b)[:, None] * m + assoc
+    picks = (own_uav * (a * k) + np.arange(k))[..., None] + k * np.arange(a)
+    return directions.reshape(-1).take(picks)
 
 
 def _sinr(
@@ -557,11 +532,9 @@ def _sinr(
 def _realised_sinr(
     products: NDArray[np.complex128], others: NDArray, params: SystemParams
 ) -> NDArray[np.float64]:
-    """_sinr without error terms from the products w_k^H h_i (B, K, K); from BATCHED_MIN_WORLDS worlds on
-    through their squared magnitudes, which skips a hypot and a square root per entry."""
-    if products.shape[0] >= BATCHED_MIN_WORLDS:
-        return _sinr_without_error(_squared_magnitudes(products), others, params)
-    return _sinr(np.abs(products), None, None, others, params)
+    """_sinr without error terms from the products w_k^H h_i (B, K, K), through their squared magnitudes,
+    which skips a hypot and a square root per entry (as fast as np.abs at B = 1 to 8, 17 % faster at 256)."""
+    return _sinr_without_error(_squared_magnitudes(products), others, params)
 
 
 def _sinr_without_error(power: NDArray, others: NDArray, params: SystemParams) -> NDArray[np.float64]:

@@ -1,4 +1,4 @@
-"""Delays and energies of MODEL.md "Computing", batched: every array is (B, K), one entry per UE.
+"""Delays and energies of docs/model.md "Tasks and computing", batched: every array is (B, K), one entry per UE.
 
 A task of d bits splits into d^o = rho d offloaded and d^l = (1 - rho) d local bits.
     local:   t^l = d^l c / f_k,     E^l = kappa d^l c f_k^2,  f_k = min(f_k,max, d^l c_wc / t^max) (DVFS)

@@ -71,6 +71,8 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
         args = typing.get_args(tp)
         if isinstance(value, str):
             value = [v for v in value.split(",") if v]
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
         inner = args[0] if args else Any
         return tuple(_coerce(inner, v, where) for v in value)
     if tp is bool:
@@ -147,6 +149,21 @@ def parse_override(text: str) -> tuple[str, str]:
         raise ValueError(f"override {text!r}: expected FIELD.PATH=VALUE, e.g. channel.csi_error_rel=0.1")
     key, value = text.split("=", 1)
     return key.strip(), value.strip()
+
+
+def read_json_file(path: Path, what: str) -> Any:
+    """The JSON document in a file the user named; ValueError "{what} {path}: ..." when it cannot be read or
+    is not JSON (what names where the path came from: "--config", "config file")."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ValueError(f"{what} {path}: cannot read it ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{what} {path}: not JSON (not UTF-8 text)") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {path}: not JSON ({exc})") from None
 
 
 def write_json_atomic(path: Path, payload: Any) -> None:

@@ -24,7 +24,7 @@ import ctypes
 import dataclasses
 import os
 import platform
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from enum import Enum
@@ -34,16 +34,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec import spaces
-from mec.channel import ChannelDraws, ChannelState, channel_state_from_draws, draw_channel_randoms
+from mec.action_codec import ActionCodec
+from mec.channel import ChannelDraws, ChannelState, channel_state_from_draws
 from mec.episode_stats import EpisodeSummary, EpisodeTotals, SlotInfo, build_slot_info
 from mec.outcome import SlotDecisions, evaluate_slot
 from mec.params import SystemParams
 from mec.rewards import compute_rewards
 from mec.scenario import draw_positions
-from mec.tasks import TaskBatch, draw_tasks
+from mec.streams import WorldRngs, fill_normal, fill_uniform, fleet_seeds, mec_generators
+from mec.tasks import TaskBatch, tasks_from_uniforms
 from uavflight.checks import require_int_at_least
-from uavflight.fleet import Fleet, FleetConfig, FlightMode
-from uavflight.tlog import TlogWriter
+from uavflight.fleet.config import FleetConfig, FlightMode
+from uavflight.fleet.fleet import Fleet
+from uavflight.mavlink.tlog import TlogWriter
+from uavflight.streams import world_seeds
 
 T = TypeVar("T")
 
@@ -133,16 +137,25 @@ def _keep_freed_memory() -> None:
 
 @dataclass(frozen=True)
 class SlotDraws:
-    """Everything random in one slot: its tasks and its channels' randoms, drawn in that order."""
+    """Everything random in one slot: its tasks and its channels' randoms (draw_slot)."""
 
     tasks: TaskBatch
     channel: ChannelDraws
 
 
-def draw_slot(rng: np.random.Generator, num_worlds: int, params: SystemParams) -> SlotDraws:
-    """One slot's randoms for num_worlds worlds, in the order of the stream (tasks, then channels)."""
-    tasks = draw_tasks(rng, num_worlds, params)
-    return SlotDraws(tasks, draw_channel_randoms(rng, (num_worlds, params.num_ues, params.num_uavs), params))
+def draw_slot(rng: WorldRngs, num_worlds: int, params: SystemParams) -> SlotDraws:
+    """One slot's randoms for num_worlds worlds (rng: each world's own generator, or one for all).
+
+    Two draws a world: its 2 K M A 2 normals (the fading's, then the CSI errors' directions: mec.channel.
+    ChannelDraws) and its 3 K + K M uniforms (the tasks', mec.tasks.tasks_from_uniforms, then the errors'
+    radii). The worker thread draws slot after slot while the core runs; each draw hands the GIL over and
+    back, and four draws a world (tasks and the three channel arrays apart) cost 7 % at B = 256.
+    """
+    b, k, m = num_worlds, params.num_ues, params.num_uavs
+    normals = fill_normal(rng, np.empty((b, 2, k, m, params.channel.num_antennas, 2)))
+    uniforms = fill_uniform(rng, np.empty((b, 3 * k + k * m)))
+    tasks = tasks_from_uniforms(params, uniforms[:, : 3 * k].reshape(b, 3, k))
+    return SlotDraws(tasks, ChannelDraws(normals[:, 0], normals[:, 1], uniforms[:, 3 * k :].reshape(b, k, m)))
 
 
 @dataclass(frozen=True)
@@ -251,11 +264,11 @@ class MecCore:
     """B worlds of the paper's multi-agent MDP (see the module docstring for the order of a slot).
 
     With enough worlds (WORKER_THREAD_MIN_NORMALS) a worker thread works a slot ahead: while slot n
-    runs it draws slot n + 1's tasks and channel randoms (nothing but the stream decides them), and once
+    runs it draws slot n + 1's tasks and channel randoms (nothing but the streams decide them), and once
     slot n is flown it builds slot n + 1's channels and the decision-free parts of its observations
-    while slot n's outcome is evaluated here. One worker takes every draw in the stream's order and
-    nothing else draws from self.rng within an episode, so the numbers are those of doing it all in
-    line (as the core does below that size).
+    while slot n's outcome is evaluated here. One worker takes every draw in the streams' order and
+    nothing else draws from self.rngs (each world's own generator) within an episode, so the numbers are
+    those of doing it all in line (as the core does below that size).
     """
 
     def __init__(
@@ -266,6 +279,7 @@ class MecCore:
         require_int_at_least(self, "num_worlds", 1)
         self.params = self.config.params
         self.layout = spaces.Layout.of(self.params)
+        self.codec = ActionCodec.of(self.params)
         p = self.params
         self.fleet = Fleet(
             num_worlds,
@@ -291,21 +305,27 @@ class MecCore:
         self._flight_done_at_begin = self.config.fleet.mode is FlightMode.IDEAL
 
     # -- episode ---------------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> None:
-        """Start an episode: draw UEs, UAV starts, the first tasks and channel. Same seed, same episode."""
+    def reset(self, seed: int | Sequence[np.random.SeedSequence] | None = None) -> None:
+        """Start an episode: draw UEs, UAV starts, the first tasks and channel. Same seed, same episode.
+
+        seed: the run's seed, world i of the batch drawing from world_seed_sequences(seed, B)[i] (its own
+        streams, the same whatever B: uavflight.streams, mec.streams), None for fresh entropy; or one
+        SeedSequence per world, so that world_seed_sequences(seed, 8)[3:4] replays world 3 of a batch of 8
+        alone (B = 1).
+        """
         self._settle()
-        mec_seed, fleet_seed = np.random.SeedSequence(seed).spawn(2)
-        self.rng = np.random.default_rng(mec_seed)
         b, k = self.num_worlds, self.params.num_ues
-        self.ue_xy_m, uav_xy_m = draw_positions(self.rng, b, self.params)
+        worlds = world_seeds(seed, b)
+        self.rngs = mec_generators(worlds)
+        self.ue_xy_m, uav_xy_m = draw_positions(self.rngs, b, self.params)
         self._observations = spaces.EpisodeObservations(self.params, self.ue_xy_m)
-        self.fleet.reset(uav_xy_m, seed=fleet_seed)
+        self.fleet.reset(uav_xy_m, seed=fleet_seeds(worlds))
         self.slot = 0
         self.association = np.full((b, k), -1, dtype=np.int64)
         self.rho = np.zeros((b, k))
         self._ue_clipped = np.zeros((b, k), dtype=np.int64)
         self._totals.reset()
-        self._draws = self._run(draw_slot, self.rng, b, self.params)
+        self._draws = self._run(draw_slot, self.rngs, b, self.params)
         self._prepare(0, self._draws)
         self._begin_slot()
 
@@ -333,7 +353,7 @@ class MecCore:
         assert self._draws is not None
         self.tasks: TaskBatch = self._draws.result().tasks
         more = self.slot + 1 < self.params.scenario.num_slots
-        self._draws = self._run(draw_slot, self.rng, self.num_worlds, self.params) if more else None
+        self._draws = self._run(draw_slot, self.rngs, self.num_worlds, self.params) if more else None
         self.phase = Phase.UES
 
     def _settle(self) -> None:
@@ -381,7 +401,8 @@ class MecCore:
         self._require(Phase.UES)
         b, k = self.num_worlds, self.params.num_ues
         clipped, self._ue_clipped = check_and_clip(actions, (b, k, self.layout.ue_action_dim), "ue")
-        self.association, self.rho = spaces.ue_actions_to_decisions(self.params, clipped)
+        decisions = self.codec.decode_ue(clipped)
+        self.association, self.rho = decisions.association, decisions.rho
         self.phase = Phase.UAVS
 
     def act_uavs(self, actions: NDArray) -> StepResult:
@@ -390,8 +411,9 @@ class MecCore:
         p = self.params
         b, m = self.num_worlds, p.num_uavs
         clipped, uav_clipped = check_and_clip(actions, (b, m, self.layout.uav_action_dim), "uav")
-        accel_xy, share, split = spaces.uav_actions_to_commands(p, clipped)
-        decisions = SlotDecisions(self.association, self.rho, share, split)
+        commands = self.codec.decode_uav(clipped)
+        accel_xy = commands.accel_xy_mps2
+        decisions = SlotDecisions(self.association, self.rho, commands.cpu_share, commands.cpu_split)
         channel = self.channel
         next_draws = self._draws  # None in the episode's last slot
         # The fleet flies (in worker processes, when it has them) while the slot's MEC outcome, which

@@ -18,7 +18,7 @@ Action spaces (Box [0, 1], float32)
     infinite action raises ValueError naming the agent.
 
 Rewards
-    MODEL.md: UE r_k = -E_k^omega P(t_k, t_max, t_max); UAV r_m as in ``mec.rewards``.
+    docs/model.md: UE r_k = -E_k^omega P(t_k, t_max, t_max); UAV r_m as in ``mec.rewards``.
 
 Episode
     Truncates after N slots (200 by default); there is no termination.

@@ -16,7 +16,7 @@ from mec.core import EnvConfig, MecCore, StepResult
 from mec.episode_stats import EpisodeSummary, SlotInfo
 from mec.params import SystemParams
 from mec.spaces import Layout
-from uavflight.fleet import FlightMode
+from uavflight.fleet.config import FlightMode
 
 #: Keyword arguments both views accept (anything else raises TypeError naming it).
 VIEW_KWARGS = ("config", "flight", "num_ues", "num_uavs", "render_mode")

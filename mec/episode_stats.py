@@ -154,7 +154,7 @@ class EpisodeSummary:
     ue_energy_j = E_l + E_o, uav_energy_j = E_u + E_fly (unweighted), and the four terms apart.
     deadline_met_*: shares of UE-slots. collisions: UAV pairs closer than d_min, counted per slot.
     region_exits: UAV-slots ending outside the region. fence_interventions: UAV-slots in which the
-    geofence acted (uavflight.fence). ue_reward, uav_reward: mean per agent per slot.
+    geofence acted (uavflight.guidance.fence). ue_reward, uav_reward: mean per agent per slot.
     csi_error_exceeded: share of UE-slots whose realised CSI error exceeded epsilon.
     tracking_error_max_m: worst flown-vs-reference error of the episode. actions_clipped: components.
     """

@@ -18,12 +18,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.channel import ChannelState
+from mec.channel import ChannelState, EstimatedCsi
 from mec.computing import uav_frequencies_hz
 from mec.outcome import SlotDecisions, worst_case_rates
 from mec.params import SystemParams
 from mec.partition import optimal_partition
-from mec.tasks import TaskBatch
+from mec.tasks import KnownTasks, TaskBatch
 
 
 def nearest_uav(ue_xy_m: NDArray, uav_xy_m: NDArray) -> NDArray[np.int64]:
@@ -60,12 +60,13 @@ def heuristic_decisions(
     params: SystemParams,
     ue_xy_m: NDArray,
     uav_xy_est_m: NDArray,
-    channel: ChannelState,
-    tasks: TaskBatch,
+    channel: ChannelState | EstimatedCsi,
+    tasks: TaskBatch | KnownTasks,
 ) -> SlotDecisions:
     """The heuristic's decisions for one slot of B worlds (see the module docstring).
 
-    ue_xy_m: (B, K, 2); uav_xy_est_m: (B, M, 2) estimated UAV positions, metres.
+    ue_xy_m: (B, K, 2); uav_xy_est_m: (B, M, 2) estimated UAV positions, metres. Of the channel and the
+    tasks it reads only what a planner knows (h_hat, eps_abs; sizes and worst-case complexities).
     """
     association = nearest_uav(ue_xy_m, uav_xy_est_m)
     b, k = association.shape

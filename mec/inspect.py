@@ -1,6 +1,9 @@
 """The regime the parameters give: one episode of the heuristic with the UAVs hovering at their starts.
 
-    python -m mec.inspect [--seed S] [--ues K] [--uavs M] [--slots N] [--json]
+    python -m mec.inspect [--seed S] [--ues K] [--uavs M] [--slots N] [--config FILE] [--set PATH=VALUE]
+                          [--json]
+
+The scenario flags, --config and --set are those of mec.cli; they reach env.params (the system parameters).
 
 Each slot draws new tasks and channels (the UAV positions are known exactly, so the CSI error is only
 the drawn one), the heuristic of mec.heuristic decides, and mec.outcome evaluates. Printed: worst-case
@@ -16,7 +19,6 @@ SINR percentiles are taken on the linear values and then given in dB; a worst-ca
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -25,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from mec.channel import draw_channel_state
+from mec.cli import add_config_arguments, add_scenario_arguments, configured, run_cli
 from mec.heuristic import heuristic_decisions
 from mec.outcome import evaluate_slot
 from mec.params import SystemParams
@@ -117,37 +120,35 @@ def _format(figures: dict[str, Any], params: SystemParams, seed: int) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    defaults = SystemParams()
+#: Where --set and --config reach in this CLI (mec.cli): the system parameters only; the UAVs hover.
+CONFIG_ROOT = "env.params"
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m mec.inspect", description=__doc__.split("\n")[0])
-    parser.add_argument("--seed", type=int, default=0, help="random seed (>= 0), default 0")
-    parser.add_argument("--ues", type=int, default=defaults.num_ues, help="K, number of UEs (>= 1)")
-    parser.add_argument("--uavs", type=int, default=defaults.num_uavs, help="M, number of UAVs (>= 1)")
-    parser.add_argument("--slots", type=int, default=defaults.scenario.num_slots, help="N, slots (>= 1)")
+    add_scenario_arguments(parser)
+    add_config_arguments(parser, root=CONFIG_ROOT)
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    args = parser.parse_args(argv)
-    for flag, value in (
-        ("--seed", args.seed),
-        ("--ues", args.ues),
-        ("--uavs", args.uavs),
-        ("--slots", args.slots),
-    ):
-        minimum = 0 if flag == "--seed" else 1
-        if value < minimum:
-            parser.error(f"argument {flag}: must be >= {minimum}, got {value}")
-    scenario = dataclasses.replace(
-        defaults.scenario, num_ues=args.ues, num_uavs=args.uavs, num_slots=args.slots
-    )
-    params = dataclasses.replace(defaults, scenario=scenario)
-    try:
-        figures = run_inspection(params, args.seed)
-    except ValueError as exc:  # e.g. more UAVs than the region holds at d_min apart
-        parser.error(str(exc))
+    return parser
+
+
+def params_from_args(args: argparse.Namespace) -> SystemParams:
+    """The system parameters the arguments describe (ValueError naming the flag or file that does not fit)."""
+    return configured(args, SystemParams, SystemParams(), root=CONFIG_ROOT)
+
+
+def _run(args: argparse.Namespace) -> int:
+    params = params_from_args(args)
+    figures = run_inspection(params, args.seed)  # a ValueError when, e.g., the region holds fewer UAVs
     if args.json:
         print(json.dumps(_finite_or_none(figures), allow_nan=False))
     else:
         print(_format(figures, params, args.seed))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from mec.channel import (
     ChannelState,
+    EstimatedCsi,
     associated_beamformers,
     associated_sinr,
     associated_sinr_pair,
@@ -139,7 +140,7 @@ def _check_shapes(
 
 
 def worst_case_rates(
-    params: SystemParams, channel: ChannelState, association: NDArray, transmitting: NDArray
+    params: SystemParams, channel: ChannelState | EstimatedCsi, association: NDArray, transmitting: NDArray
 ) -> NDArray[np.float64]:
     """Worst-case rate (B, K) in bit/s of each UE at its associated UAV, MMSE/MRC on the estimated CSI.
 

@@ -1,7 +1,7 @@
-"""The scenario and system parameters of the paper (Table I) and of MODEL.md's fill-ins, in one place.
+"""The scenario and system parameters of the paper (Table I) and of docs/model.md's fill-ins, in one place.
 
 Each value has one default here. Values the paper gives cite "Table I"; values it leaves out cite their
-source (see ``../shared/MODEL.md``, "Values the paper does not give"). The flight-side limits (region,
+source (see docs/model.md, "Values the paper does not give"). The flight-side limits (region,
 altitude, v_max, a_max, j_max, d_min) and the propulsion model live in ``uavflight`` and are composed in,
 so that the flight layer needs nothing from here.
 """
@@ -22,7 +22,7 @@ from uavflight.checks import (
     require_positive,
 )
 from uavflight.energy import RotorcraftPowerParams
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
 
 SPEED_OF_LIGHT_MPS = 299_792_458.0
 
@@ -47,7 +47,7 @@ class PenaltyShape(Enum):
 
 
 class CollisionCombine(Enum):
-    """How the per-neighbour collision penalties of a UAV combine (MODEL.md: the paper's sum is M - 1 when safe).
+    """How the per-neighbour collision penalties of a UAV combine (docs/model.md: the paper's sum is M - 1 when safe).
 
     PRODUCT (the default): each close neighbour multiplies the reward, so two near misses cost more than
     one; a safe UAV's factor is 1. MEAN: the average over the M - 1 neighbours, also 1 when safe.
@@ -84,7 +84,7 @@ class TaskParams:
     complexity_error_cpb: float = 20.0  # epsilon_z, Table I (bound on |c_z - c_hat_z|)
     size_min_bits: float = 3.5e6  # D_min, paper Sec. V (3.5 Mbit, 1 Mbit = 1e6 bit)
     size_max_bits: float = 4.5e6  # D_max
-    # t_k^max; None means the slot length (MODEL.md: the deadline is the slot).
+    # t_k^max; None means the slot length (docs/model.md: the deadline is the slot).
     deadline_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -124,11 +124,11 @@ class ChannelParams:
     rician_factor: float = 10.0  # varsigma, Table I
     antennas_x: int = 2  # A = 4 antennas as a 2 x 2 UPA (Table I gives A = 4)
     antennas_y: int = 2
-    path_gain_ref_db: float = -30.0  # beta_0 at 1 m, MODEL.md fill-in (common UAV value, e.g. Zeng 2019)
-    path_loss_exponent: float = 2.2  # beta, MODEL.md fill-in
-    carrier_freq_hz: float = 2e9  # f_c, MODEL.md fill-in
-    antenna_spacing_wavelengths: float = 0.5  # b / lambda, MODEL.md fill-in (half a wavelength)
-    # epsilon_k,m, Table I, read as relative: ||dh|| <= 0.05 ||h_hat|| (MODEL.md errata).
+    path_gain_ref_db: float = -30.0  # beta_0 at 1 m, docs/model.md fill-in (common UAV value, e.g. Zeng 2019)
+    path_loss_exponent: float = 2.2  # beta, docs/model.md fill-in
+    carrier_freq_hz: float = 2e9  # f_c, docs/model.md fill-in
+    antenna_spacing_wavelengths: float = 0.5  # b / lambda, docs/model.md fill-in (half a wavelength)
+    # epsilon_k,m, Table I, read as relative: ||dh|| <= 0.05 ||h_hat|| (docs/model.md errata).
     csi_error_rel: float = 0.05
     beamformer: Beamformer = Beamformer.MMSE
 
@@ -168,7 +168,7 @@ class ComputeParams:
 
     ue_cpu_max_hz: float = 1e9  # f_k,max, Table I
     uav_cpu_max_hz: float = 10e9  # f_u,max per UAV, Table I (its f_d,max)
-    # kappa, MODEL.md fill-in: the effective switched capacitance common in MEC papers.
+    # kappa, docs/model.md fill-in: the effective switched capacitance common in MEC papers.
     switched_capacitance: float = 1e-28
 
     def __post_init__(self) -> None:
@@ -179,13 +179,13 @@ class ComputeParams:
 class RewardParams:
     """Weights and thresholds of the objective and the agents' rewards."""
 
-    # omega (and varpi), MODEL.md fill-in: puts omega * E_fly on the scale of a UE's energy, so that a
+    # omega (and varpi), docs/model.md fill-in: puts omega * E_fly on the scale of a UE's energy, so that a
     # UE's per-step reward lands near the paper's reported -3.
     energy_weight: float = 0.01  # omega, in E_total and the UE reward
     uav_energy_weight: float = 0.01  # varpi, in the UAV reward
-    centroid_threshold_m: float = 100.0  # d_th, MODEL.md fill-in
-    # kappa_1, kappa_2: MODEL.md's fill-in is 1 and 1; measured (README, "Model decisions"), a
-    # uniform-random policy's UAV reward then falls below the paper's reward clip of -5 in 86 % of
+    centroid_threshold_m: float = 100.0  # d_th, docs/model.md fill-in
+    # kappa_1, kappa_2 (docs/model.md, "Decisions"): with 1 and 1, the first fill-in, a
+    # uniform-random policy's UAV reward falls below the paper's reward clip of -5 in 86 % of
     # UAV-slots, so the UAV policy starts with almost no gradient. 0.5 each keeps it inside the clip.
     uav_energy_coef: float = 0.5
     uav_distance_coef: float = 0.5
@@ -203,7 +203,7 @@ class RewardParams:
 class AgentParams:
     """How the agents' actions map onto the model."""
 
-    # epsilon of the rho_hat range [-epsilon, 1], MODEL.md fill-in: rho = max(rho_hat, 0), so a fifth
+    # epsilon of the rho_hat range [-epsilon, 1], docs/model.md fill-in: rho = max(rho_hat, 0), so a fifth
     # of the UE's partition action means "compute everything locally".
     rho_hat_margin: float = 0.2
 

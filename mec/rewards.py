@@ -1,4 +1,4 @@
-"""The agents' rewards of MODEL.md "Agents": the penalty P, the UE reward and the UAV reward.
+"""The agents' rewards of docs/model.md "Agents": the penalty P, the UE reward and the UAV reward.
 
 Basis: the realised energies (what the slot spent) and the worst-case delay (the robust constraint
 the design is judged on), see mec.outcome.
@@ -9,7 +9,7 @@ the design is judged on), see mec.outcome.
             E~_m = mean over its UEs of [E^o + E^l] + varpi (E^u_m + E^fly_m)
             P_T  = mean over its UEs of P(t_k^wc, t^max, t^max)
             P_o  = 1 + ||q_m - clip(q_m, 0, X)|| / v_max, q_m where the command would take the UAV
-                   (the fleet's geofence keeps the UAV itself inside; see uavflight.fence)
+                   (the fleet's geofence keeps the UAV itself inside; see uavflight.guidance.fence)
             P_c  = product (or mean) over j != m of P(d_min, ||q_m - q_j||, d_min)
 A UAV serving nobody: E~_m = varpi (E^u_m + E^fly_m), no centroid term, P_T = 1. A safe UAV (every
 neighbour >= d_min away) has P_c = 1 exactly, and so has every UAV when d_min = 0 or M = 1.
@@ -113,7 +113,7 @@ def compute_rewards(
     ue_xy_m: (B, K, 2); uav_xy_m: (B, M, 2), the positions the reward scores (the caller passes the true
     positions at the end of the slot); energy_fly_j: (B, M) propulsion energy of the slot, joules.
     intended_xy_m: (B, M, 2), where the UAVs' commands alone would have taken them; with a geofence
-    (uavflight.fence) the UAVs stay inside the region and P_o scores this instead (default: uav_xy_m).
+    (uavflight.guidance.fence) the UAVs stay inside the region and P_o scores this instead (default: uav_xy_m).
     """
     ue = np.asarray(ue_xy_m, dtype=np.float64)
     uav = np.asarray(uav_xy_m, dtype=np.float64)

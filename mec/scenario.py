@@ -1,6 +1,6 @@
 """Where the UEs stand and where the UAVs start: uniform over the square region, UAVs kept apart.
 
-UEs are uniform over [0, X]^2 (MODEL.md, Table I). UAV starts are uniform over [0, X]^2 conditioned on
+UEs are uniform over [0, X]^2 (docs/model.md, Table I). UAV starts are uniform over [0, X]^2 conditioned on
 every pair being at least d_min apart, drawn by rejection: a world whose draw breaks the separation
 redraws all of its UAVs, which keeps the result exactly the conditioned uniform distribution (placing
 UAVs one by one against the earlier ones would not be).
@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.params import SystemParams
+from mec.streams import WorldRngs, fill_uniform, select
 
 #: Rejection rounds before giving up. A default world (M = 5, d_min = 50 m, X = 1000 m) is rejected with
 #: probability ~0.08, so 1000 rounds fail only for packings that are hopeless in practice.
@@ -38,10 +39,13 @@ def min_pair_distance_m(xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def draw_positions(
-    rng: np.random.Generator, batch: int, params: SystemParams
+    rng: WorldRngs, batch: int, params: SystemParams
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """UE positions and UAV starts for `batch` independent worlds.
 
+    rng: world i's own generator for each world, or one for all (mec.streams). World i draws its K UE
+    positions and M UAV starts as one row of uniforms, then, while its UAVs break the separation, M new
+    starts at a time: its numbers do not depend on the other worlds when it has its own generator.
     Returns ue_xy_m (B, K, 2) and uav_xy_m (B, M, 2), metres in the MEC frame (x east, y north).
     Raises ValueError when M UAVs cannot be kept params.flight.separation_min_m apart in the region: at
     once when even the area bound rules it out, otherwise after MAX_PLACEMENT_TRIES rejection rounds.
@@ -56,14 +60,17 @@ def draw_positions(
             f"num_uavs = {m}: cannot keep {m} UAVs separation_min_m = {sep_m} m apart in a "
             f"region_size_m = {side_m} m square (their safety discs exceed the area)"
         )
-    ue_xy_m = rng.uniform(0.0, side_m, size=(batch, k, 2))
-    uav_xy_m = rng.uniform(0.0, side_m, size=(batch, m, 2))
+    # U[0, X) as X U[0, 1): the numbers of rng.uniform(0, X).
+    xy_m = fill_uniform(rng, np.empty((batch, k + m, 2)))
+    xy_m *= side_m
+    ue_xy_m, uav_xy_m = xy_m[:, :k].copy(), xy_m[:, k:].copy()
     if m < 2 or sep_m == 0.0:
         return ue_xy_m, uav_xy_m
     bad = np.flatnonzero(min_pair_distance_m(uav_xy_m) < sep_m)
     redraws = 0
     while bad.size > 0 and redraws < MAX_PLACEMENT_TRIES:
-        redraw = rng.uniform(0.0, side_m, size=(bad.size, m, 2))
+        redraw = fill_uniform(select(rng, bad), np.empty((bad.size, m, 2)))
+        redraw *= side_m
         uav_xy_m[bad] = redraw
         bad = bad[min_pair_distance_m(redraw) < sep_m]
         redraws += 1

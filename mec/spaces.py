@@ -2,18 +2,18 @@
 
 Every observation is float32 and normalised: positions by the region side X (so the region is [0, 1]^2;
 a UAV outside it reads below 0 or above 1), velocities by v_max, task sizes by D_max. Actions are boxes
-[0, 1]^n, the natural support of the Beta policy; the maps below turn them into the model's variables.
+[0, 1]^n, the natural support of the Beta policy; mec.action_codec maps them to the model's variables
+and back.
 
-UE k (MODEL.md "Agents"): its id (one-hot, K), every UAV's position (2M, the positions the ground
+UE k (docs/model.md "Agents"): its id (one-hot, K), every UAV's position (2M, the positions the ground
 knows: the filter's estimate in flight-coupled modes), its task size (1) and type (one-hot, Z), its own
-position (2). Action (M + 1): M association scores (argmax picks the UAV), then rho_hat mapped onto
-[-epsilon, 1], rho = max(rho_hat, 0).
+position (2). Its action has M + 1 components (mec.action_codec: M association scores, then rho).
 
 UAV m: its id (one-hot, M), its position (2) and velocity (2; added to the paper's list: acceleration
 control is not Markov without it), the other UAVs' positions (2(M - 1), by increasing index), and for
 each UE k a block of 5 + Z: served-by-m flag, u_k (2), rho_k, d_k, type one-hot; the block is all zeros
-for a UE that m does not serve (fixed size, masked). Action (3 + K): ||a|| / a_max, heading / 2 pi,
-the share of f_u,max in use, then K split weights (only those of the UEs m serves count).
+for a UE that m does not serve (fixed size, masked). Its action has 3 + K components (mec.action_codec:
+the acceleration's magnitude and heading, the CPU share, then K split weights).
 
 Global state (for the centralised critics): every UE's position, task size and type, association
 (one-hot) and rho; every UAV's position and velocity; and the slot index n / N, without which the value
@@ -282,24 +282,3 @@ def _write_decisions(params: SystemParams, state: NDArray, association: NDArray,
         np.equal(association[..., None], np.arange(m), out=one_hot, casting="unsafe")
     state[:, k * (3 + z + m) : k * (4 + z + m)] = rho
 
-
-def ue_actions_to_decisions(params: SystemParams, actions: NDArray) -> tuple[NDArray[np.int64], NDArray]:
-    """(B, K, M + 1) in [0, 1] -> association (B, K) int64 and rho (B, K) in [0, 1]."""
-    m = params.num_uavs
-    association = np.argmax(actions[..., :m], axis=-1).astype(np.int64)
-    eps = params.agent.rho_hat_margin
-    rho_hat = -eps + (1.0 + eps) * actions[..., m]
-    return association, np.maximum(rho_hat, 0.0)
-
-
-def uav_actions_to_commands(params: SystemParams, actions: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """(B, M, 3 + K) in [0, 1] -> acceleration command (B, M, 2) m/s^2, CPU share (B, M), split (B, M, K).
-
-    The heading is measured from +x (east) towards +y (north).
-    """
-    accel = params.flight.accel_max_mps2 * actions[..., 0]
-    heading = 2.0 * np.pi * actions[..., 1]
-    accel_xy = np.empty((*accel.shape, 2))
-    np.multiply(accel, np.cos(heading), out=accel_xy[..., 0])
-    np.multiply(accel, np.sin(heading), out=accel_xy[..., 1])
-    return accel_xy, actions[..., 2].copy(), actions[..., 3:].copy()

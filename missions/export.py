@@ -1,8 +1,8 @@
 """``python -m missions.export``: fly one episode and write it out for the tools of the field.
 
     python -m missions.export (--checkpoint PATH | --policy heuristic|hover|random) [--flight ruckig|ideal]
-        [--seed S] [--ues K] [--uavs M] [--slots N] [--home LAT,LON,ALT] [--signing-key FILE]
-        --out mission.tlog [--plan-dir DIR] [--summary mission.json]
+        [--seed S] [--ues K] [--uavs M] [--slots N] [--config FILE] [--set PATH=VALUE ...]
+        [--home LAT,LON,ALT] [--signing-key FILE] --out mission.tlog [--plan-dir DIR] [--summary mission.json]
 
 writes
   * ``mission.tlog``: the whole MAVLink 2 stream as the links carried it, both directions, recorded by
@@ -25,12 +25,26 @@ its tlog is synthesised from the exact motion (``missions.ideal_stream``) and it
 is a MAVProxy-style passphrase) and makes the simulated vehicles refuse unsigned setpoints.
 
 Files are written atomically: a run that fails leaves no file behind, neither half a tlog nor a summary
-of a tlog that is not there. Exit status 0 on success, 2 for bad arguments or inputs (with a message).
+of a tlog that is not there. Files already at those paths are refused before anything is flown, unless
+``--force``.
+
+What it wrote is validated with missions.validate's checks (``missions.validate.validate_tracks``, on the
+limits the mission was flown under), and the summary's ``validation`` holds the outcome. A mission that fails
+is removed and its violations listed, unless ``--allow-violations`` keeps it for study. An ``--flight ideal``
+mission fails by construction (the paper's piecewise-constant acceleration jumps at every slot boundary,
+beyond j_max), so it needs ``--allow-violations``.
+
+Exit status (mec.cli): 0 when the mission was written and passes validation; 3 when it fails validation
+(removed, or kept with ``--allow-violations``), with the violations listed on stderr; 2 for bad arguments
+or inputs (an existing output without ``--force`` among them); 1 for any other failure, each with a one-line
+message; 130 or 143 when interrupted (nothing is left written). The scenario flags are mec.cli's
+(``--episode-length`` is an alias of ``--slots``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 import time
@@ -38,14 +52,26 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mec.cli import (
+    EXIT_OK,
+    Interrupted,
+    add_config_arguments,
+    add_progress_arguments,
+    add_scenario_arguments,
+    configured,
+    run_cli,
+)
 from mec.config_io import to_jsonable, write_json_atomic
+from mec.controllers import Controller
 from mec.core import EnvConfig, MecCore
+from mec.episode import SlotRecord, run_episode
 from mec.episode_stats import SlotInfo
+from mec.progress import Progress
 from missions.ideal_stream import IdealStream
 from missions.plans import build_mission, plan_text, wpl_text
 from missions.policies import (
@@ -55,16 +81,17 @@ from missions.policies import (
     random_controller,
 )
 from missions.tlog_tracks import TlogTracks, read_tracks
+from missions.validate import MissionCheck, validate_tracks
 from uavflight.atomic import write_bytes_atomic
 from uavflight.checks import require_enum, require_int_at_least
-from uavflight.fleet import FlightMode
+from uavflight.fleet.config import FlightMode
 from uavflight.frames import GeoHome
-from uavflight.tlog import TlogWriter
-
-if TYPE_CHECKING:
-    from rl.rollout import Controller
+from uavflight.mavlink.tlog import TlogWriter
 
 SUMMARY_FORMAT = "uavmec-mission-v1"
+PROG = "python -m missions.export"
+#: This CLI's own outcome (module docstring), apart from missions.validate's 1 and mec.cli's codes.
+EXIT_VIOLATIONS = 3
 
 #: NAMED_VALUE_FLOAT sent by every UAV after every slot (names: MAVLink's 10 characters at most).
 NAMED_VALUES = {
@@ -100,6 +127,12 @@ class ExportConfig:
     plan_dir: Path | None = None
     summary: Path | None = None  # None: out with the suffix .json
     signing_key_file: Path | None = None
+    #: The environment a baseline policy flies (--config, --set); None: the defaults. A checkpoint flies its own.
+    env: EnvConfig | None = None
+    #: Replace files already at the paths it writes (else refused before anything is flown).
+    force: bool = False
+    #: Keep a mission that fails validation (else removed, MissionFailsValidation raised).
+    allow_violations: bool = False
 
     def __post_init__(self) -> None:
         require_enum(self, "policy", ExportPolicy)
@@ -113,6 +146,11 @@ class ExportConfig:
                 f"ExportConfig.checkpoint = {self.checkpoint!r}: give a checkpoint exactly when policy is "
                 f"ExportPolicy.CHECKPOINT (policy = {self.policy})"
             )
+        if self.env is not None and (self.policy is ExportPolicy.CHECKPOINT or not isinstance(self.env, EnvConfig)):
+            raise ValueError(
+                f"ExportConfig.env = {self.env!r}: an EnvConfig for a baseline policy only (a checkpoint flies the "
+                "environment it was trained in)"
+            )
         if self.home is not None and not isinstance(self.home, GeoHome):
             raise ValueError(f"ExportConfig.home = {self.home!r}: must be a GeoHome or None")
 
@@ -123,12 +161,30 @@ class ExportConfig:
 
 @dataclass
 class ExportResult:
-    """What an export wrote: the summary (as written to its file) and where."""
+    """What an export wrote: the summary (as written to its file), where, and its validation."""
 
     summary: dict[str, Any]
     tlog: Path
     summary_path: Path
     plan_files: list[Path] = field(default_factory=list)
+    check: MissionCheck | None = None
+
+
+class MissionFailsValidation(Exception):
+    """The mission flown breaks the limits (missions.validate's checks); nothing of it was kept."""
+
+    def __init__(self, check: MissionCheck) -> None:
+        self.check = check
+        super().__init__(
+            f"{check.tracks.path}: the mission fails validation with {len(check.violations)} violation(s); "
+            "nothing was written"
+        )
+
+
+def _validation(check: MissionCheck) -> dict[str, Any]:
+    """The summary's "validation": what missions.validate would report, in the same terms."""
+    report = check.to_dict()
+    return {key: report[key] for key in ("ok", "violations", "checked", "extremes", "limits")}
 
 
 def offloaded_mbit(info: SlotInfo, size_bits: NDArray, num_uavs: int) -> NDArray[np.float64]:
@@ -171,7 +227,7 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
                 )
         controller: Controller = PolicyController(ue, uav, deterministic=True)
     else:
-        env = EnvConfig()
+        env = config.env if config.env is not None else EnvConfig()
         controller = {
             ExportPolicy.HEURISTIC: CentroidHeuristicController,
             ExportPolicy.HOVER: hover_controller,
@@ -202,23 +258,48 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
     return EnvConfig(params=params, fleet=fleet), controller
 
 
-def export_mission(config: ExportConfig) -> ExportResult:
-    """Fly one episode of world 0 and write the tlog, the plans and the summary (module docstring).
+def output_paths(config: ExportConfig, num_uavs: int) -> list[Path]:
+    """Every file an export of num_uavs UAVs writes: the tlog, the summary, the plans."""
+    paths = [config.out, config.summary_path]
+    if config.plan_dir is not None:
+        for sysid in range(1, num_uavs + 1):
+            paths += [config.plan_dir / f"uav{sysid}.plan", config.plan_dir / f"uav{sysid}.waypoints"]
+    return paths
 
-    Raises ValueError (or OSError) for inputs that do not fit; on any failure no file is left behind.
+
+def export_mission(config: ExportConfig, progress: Callable[[int], Progress] | None = None) -> ExportResult:
+    """Fly one episode of world 0, write the tlog, validate it with missions.validate's checks, and write
+    the plans and the summary (module docstring); progress, if given, makes the Progress that counts the
+    slots flown from their number (known once the scenario is: a checkpoint's is its own).
+
+    Raises ValueError (or OSError) for inputs that do not fit, and for files already at the paths it would
+    write unless config.force; MissionFailsValidation when the mission breaks the limits, unless
+    config.allow_violations (then the result's check lists them). On any failure no file is left behind.
     """
     started = time.perf_counter()
     env, controller = _scenario(config)
     signing = env.fleet.signing()  # reads the key file now: a bad one fails before anything is written
+    existing = [p for p in output_paths(config, env.params.num_uavs) if p.exists()]
+    if existing and not config.force:
+        raise ValueError(
+            f"{', '.join(map(str, existing))} already exist{'s' if len(existing) == 1 else ''}: "
+            "pass --force to replace them, or choose another --out"
+        )
     written: list[Path] = []
     recorder = TlogWriter(config.out)
     try:
-        flown = _fly(env, controller, recorder, config.seed)
+        with contextlib.ExitStack() as stack:
+            slots = None if progress is None else stack.enter_context(progress(env.params.scenario.num_slots))
+            flown = _fly(env, controller, recorder, config.seed, slots)
         recorder.close()
         written.append(config.out)
         tracks = read_tracks(config.out, signing=signing)  # reads back what was written, checking signatures
+        check = validate_tracks(tracks, env.params.flight)  # missions.validate's checks, on the limits flown
+        if not check.ok and not config.allow_violations:
+            raise MissionFailsValidation(check)
         plan_files = _write_plans(config, env, flown.boundary_xy_m, written)
         summary = _summary(config, env, flown, tracks, plan_files, signed=signing is not None)
+        summary["validation"] = _validation(check)
         summary["wall_s"] = time.perf_counter() - started
         write_json_atomic(config.summary_path, summary)
         written.append(config.summary_path)
@@ -227,7 +308,7 @@ def export_mission(config: ExportConfig) -> ExportResult:
         for path in written:
             path.unlink(missing_ok=True)
         raise
-    return ExportResult(summary, config.out, config.summary_path, plan_files)
+    return ExportResult(summary, config.out, config.summary_path, plan_files, check)
 
 
 @dataclass(frozen=True)
@@ -240,7 +321,9 @@ class _Flown:
     link_counts: dict[str, list[int]] | None
 
 
-def _fly(env: EnvConfig, controller: Controller, recorder: TlogWriter, seed: int) -> _Flown:
+def _fly(
+    env: EnvConfig, controller: Controller, recorder: TlogWriter, seed: int, progress: Progress | None = None
+) -> _Flown:
     """Fly the episode, recording its stream: the chain's own in RUCKIG mode, a synthesised one in IDEAL."""
     params = env.params
     m = params.num_uavs
@@ -257,32 +340,34 @@ def _fly(env: EnvConfig, controller: Controller, recorder: TlogWriter, seed: int
                 power=params.power,
                 recorder=recorder,
             )
-        core.reset(seed)
-        boundary_xy = [core.fleet.true_xy_m()[0]]
-        if stream is not None:
-            stream.reset(boundary_xy[0])
-        while True:
-            size_bits = core.tasks.size_bits  # this slot's: act_uavs draws the next slot's tasks
-            core.act_ues(controller.ue_actions(core, core.ue_observations()))
-            result = core.act_uavs(controller.uav_actions(core, core.uav_observations()))
-            flight = core.last_flight
-            values = named_values(result.info, size_bits, m)
+        boundary_xy: list[NDArray] = []
+
+        def started() -> None:
+            boundary_xy.append(core.fleet.true_xy_m()[0])
+            if stream is not None:
+                stream.reset(boundary_xy[0])
+
+        def record(slot: SlotRecord) -> None:
+            flight = slot.flight
+            values = named_values(slot.result.info, slot.view.tasks.size_bits, m)
             if stream is None:
                 core.fleet.send_named_values(values)
                 boundary_xy.append(flight.reference.end_pos_xy_m.reshape(1, m, 2)[0])
             else:
-                stream.fly_slot(core.slot - 1, flight)
+                stream.fly_slot(slot.view.slot, flight)
                 since_start_us = core.fleet.time_us() - env.fleet.start_time_us
                 stream.send_named_values(since_start_us, {k: v[0] for k, v in values.items()})
                 boundary_xy.append(flight.pos_xyz_m[0, :, :2])
             # Nothing later is stamped before the slot's end: write out what is older.
             recorder.flush_until(core.fleet.time_us())
-            if result.truncated:
-                break
+            if progress is not None:
+                progress.update(1)
+
+        episode = run_episode(core, controller, seed, on_reset=started, on_slot=record)
         counts = None
         if ruckig:
             counts = {name: c[0].tolist() for name, c in core.fleet.link_counts().items()}
-        return _Flown(result.episode.world(0), np.stack(boundary_xy, axis=1), counts)
+        return _Flown(episode.world(0), np.stack(boundary_xy, axis=1), counts)
     finally:
         if stream is not None:
             stream.close()
@@ -369,21 +454,8 @@ def _write_plans(config: ExportConfig, env: EnvConfig, boundary_xy_m: NDArray, w
 # The command line
 
 
-def _integer_at_least(minimum: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{value} must be >= {minimum}")
-        return value
-
-    return parse
-
-
-_count = _integer_at_least(1)
-_seed = _integer_at_least(0)
+#: Where --set and --config reach in this CLI (mec.cli), for a baseline policy: the whole environment.
+CONFIG_ROOT = "env"
 
 
 def _home(text: str) -> GeoHome:
@@ -394,8 +466,7 @@ def _home(text: str) -> GeoHome:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    scenario = EnvConfig().params.scenario
-    p = argparse.ArgumentParser(prog="python -m missions.export", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--checkpoint", type=Path, help="a trained checkpoint (rl.train's checkpoint.pt)")
     who.add_argument(
@@ -409,34 +480,48 @@ def build_parser() -> argparse.ArgumentParser:
         default=FlightMode.RUCKIG.value,
         help="ruckig (the flight chain, default) or ideal (the paper's kinematics, stream synthesised)",
     )
-    p.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
-    p.add_argument("--ues", type=_count, help=f"number of UEs K (default {scenario.num_ues}, or the checkpoint's)")
-    p.add_argument("--uavs", type=_count, help=f"number of UAVs M (default {scenario.num_uavs}, or the checkpoint's)")
-    p.add_argument(
-        "--slots", type=_count, help=f"slots N of the episode (default {scenario.num_slots}, or the checkpoint's)"
-    )
+    add_scenario_arguments(p, note=", or the checkpoint's", seed_help="episode seed (>= 0; default 0)")
+    add_config_arguments(p, root=CONFIG_ROOT)
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the region's origin (default ArduPilot SITL's CMAC)")
     p.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file (one passphrase line)")
     p.add_argument("--out", type=Path, required=True, help="the tlog to write")
     p.add_argument("--plan-dir", type=Path, help="folder for each UAV's .plan and .waypoints")
     p.add_argument("--summary", type=Path, help="the summary JSON (default: --out with .json)")
+    p.add_argument("--force", action="store_true", help="replace files already at the paths it writes")
+    p.add_argument(
+        "--allow-violations",
+        action="store_true",
+        help=f"keep a mission that fails validation, for study (the exit status is still {EXIT_VIOLATIONS})",
+    )
+    add_progress_arguments(p)
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> ExportConfig:
+    counts = {"num_ues": args.ues, "num_uavs": args.uavs, "num_slots": args.slots}
+    env = None
+    if args.config is not None or args.set:
+        if args.checkpoint is not None:
+            raise ValueError(
+                "--config/--set apply to a baseline policy; a checkpoint flies the environment it was trained in"
+            )
+        # The file, then the scenario flags, then each --set, as in every CLI (mec.cli).
+        env = configured(args, EnvConfig, EnvConfig(), root=CONFIG_ROOT)
+        counts = dict.fromkeys(counts)
     return ExportConfig(
+        env=env,
         out=args.out,
         policy=ExportPolicy.CHECKPOINT if args.checkpoint is not None else ExportPolicy(args.policy),
         checkpoint=args.checkpoint,
         flight=FlightMode(args.flight),
         seed=args.seed,
-        num_ues=args.ues,
-        num_uavs=args.uavs,
-        num_slots=args.slots,
+        **counts,
         home=args.home,
         plan_dir=args.plan_dir,
         summary=args.summary,
         signing_key_file=args.signing_key,
+        force=args.force,
+        allow_violations=args.allow_violations,
     )
 
 
@@ -457,24 +542,58 @@ def describe(result: ExportResult) -> str:
     ]
     if result.plan_files:
         lines.append(f"  plans: {', '.join(str(p) for p in result.plan_files)}")
+    validation = s.get("validation")
+    if validation is not None:
+        checked = ", ".join(validation["checked"])
+        lines.append(
+            f"  validated (missions.validate's checks: {checked}): "
+            + ("ok" if validation["ok"] else f"{len(validation['violations'])} violation(s), kept (--allow-violations)")
+        )
     lines.append(f"  exported in {s['wall_s']:.2f} s")
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _violations(check: MissionCheck) -> str:
+    return "\n".join(f"  {v.describe()}" for v in check.violations)
+
+
+def _starting(config: ExportConfig, slots: int) -> str:
+    """Where the export goes, said before it flies."""
+    source = f"checkpoint {config.checkpoint}" if config.checkpoint is not None else f"{config.policy.value} policy"
+    extra = [str(config.summary_path)] + ([f"plans in {config.plan_dir}"] if config.plan_dir is not None else [])
+    return (
+        f"{PROG}: flying one episode of {slots} slots ({source}, {config.flight.value} flight, seed {config.seed}) "
+        f"into {config.out}, {', '.join(extra)}; then missions.validate's checks"
+    )
+
+
+def _run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+
+    def progress(slots: int) -> Progress:
+        # Called once the inputs have been read and the outputs found free: a bad one gets its error alone.
+        print(_starting(config, slots), file=sys.stderr, flush=True)
+        return Progress(slots, unit="slots", desc="export", enabled=not args.no_progress, log_every_s=args.log_every)
+
     try:
-        config = config_from_args(args)
-    except ValueError as exc:
-        parser.error(str(exc))
-    try:
-        result = export_mission(config)
-    except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        result = export_mission(config, progress)
+    except MissionFailsValidation as exc:
+        print(
+            f"{PROG}: {exc}; --allow-violations keeps such a mission for study:\n{_violations(exc.check)}",
+            file=sys.stderr,
+        )
+        return EXIT_VIOLATIONS
+    except KeyboardInterrupt as exc:
+        raise Interrupted.of(exc, "the export was stopped; what it had written is removed") from None
     print(describe(result))
-    return 0
+    if result.check is not None and not result.check.ok:
+        print(f"{PROG}: the mission fails validation; kept as asked:\n{_violations(result.check)}", file=sys.stderr)
+        return EXIT_VIOLATIONS
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """The MAVLink stream of a ``--flight ideal`` mission, synthesised: no vehicle flies it.
 
-IDEAL mode is the paper's kinematics (MODEL.md "Flight") and has no MAVLink chain, so there is no link
+IDEAL mode is the paper's kinematics (docs/model.md "Flight") and has no MAVLink chain, so there is no link
 to record. To give such a mission the same tools as a flown one, this module writes the stream a ground
 station would have seen had the UAVs followed the paper's motion exactly, encoded with pymavlink over
 in-memory links like the real chain's (the ground side records both directions):
@@ -30,16 +30,17 @@ import dataclasses
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight import mavlink as mav
-from uavflight.chain import whole_number
-from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
-from uavflight.fleet import FleetConfig, SlotFlight
+from uavflight.energy import STANDARD_GRAVITY_MPS2, RotorcraftPowerParams, propulsion_power_w
+from uavflight.fleet.chain import whole_number
+from uavflight.fleet.config import FleetConfig
+from uavflight.fleet.fleet import SlotFlight
 from uavflight.frames import xyz_to_ned
-from uavflight.mavlink_links import MemoryPipe
-from uavflight.telemetry import STREAMS, TelemetryEncoder, VehicleState
-from uavflight.tlog import TlogWriter
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.links import MemoryPipe
+from uavflight.mavlink.messages import GROUND_COMPID, GROUND_SYSID, VEHICLE_COMPID, heartbeat_ground, setpoint_local_ned
+from uavflight.mavlink.tlog import TlogWriter
 from uavflight.vehicle.battery import BatteryState
-from uavflight.vehicle.params import STANDARD_GRAVITY_MPS2
+from uavflight.vehicle.telemetry import STREAMS, TelemetryEncoder, VehicleState
 
 
 class IdealStream:
@@ -71,10 +72,10 @@ class IdealStream:
         signing = config.signing()
         self._pipes = [MemoryPipe() for _ in self.sysids]
         self.ground = [
-            mav.MavEndpoint(
+            MavEndpoint(
                 p.ground,
-                mav.GROUND_SYSID,
-                mav.GROUND_COMPID,
+                GROUND_SYSID,
+                GROUND_COMPID,
                 # distinct link ids: the ground endpoints share sysid and compid (see SigningConfig)
                 signing=None if signing is None else dataclasses.replace(signing, link_id=i % 256),
                 recorder=recorder,
@@ -82,12 +83,12 @@ class IdealStream:
             for i, p in enumerate(self._pipes)
         ]
         self.vehicles = [
-            mav.MavEndpoint(p.vehicle, sysid, mav.VEHICLE_COMPID, signing=signing)
+            MavEndpoint(p.vehicle, sysid, VEHICLE_COMPID, signing=signing)
             for p, sysid in zip(self._pipes, self.sysids, strict=True)
         ]
         self.setpoints_received = np.zeros(num_uavs, dtype=np.int64)
         self.telemetry = TelemetryEncoder(self.vehicles, config.home, config.start_time_us)
-        self._gcs_heartbeat = mav.heartbeat_ground()
+        self._gcs_heartbeat = heartbeat_ground()
 
     # -- episode ---------------------------------------------------------------------------------------
     def reset(self, pos_xy_m: NDArray) -> None:
@@ -115,7 +116,7 @@ class IdealStream:
         sp_offsets = np.arange(self._sp_per_slot, dtype=np.int64) * self._sp_period_us
         due: dict[int, set[str]] = {}
         for name, period in self._periods_us.items():
-            # telemetry due at the slot's last instant belongs to the slot (as in uavflight.chain)
+            # telemetry due at the slot's last instant belongs to the slot (as in uavflight.fleet.chain)
             first = start_us // period + 1
             for k in range(first, (start_us + self._slot_us) // period + 1):
                 due.setdefault(k * period - start_us, set()).add(name)
@@ -156,7 +157,7 @@ class IdealStream:
         boot_ms = since_us // 1000
         pos, vel, acc = (a.tolist() for a in self._ned(pos_xy, vel_xy, acc_xy))
         for i, endpoint in enumerate(self.ground):
-            endpoint.send(mav.setpoint_local_ned(self.sysids[i], boot_ms, pos[i], vel[i], acc[i]), t_us)
+            endpoint.send(setpoint_local_ned(self.sysids[i], boot_ms, pos[i], vel[i], acc[i]), t_us)
         for i, endpoint in enumerate(self.vehicles):
             self.setpoints_received[i] += len(endpoint.poll(t_us))
 

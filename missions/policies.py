@@ -1,4 +1,4 @@
-"""Who flies an exported mission: the export policies, all Controllers over the core's action boxes.
+"""Who flies an exported mission: the export policies, all ``mec.controllers.Controller``s.
 
 ``heuristic``  mec.heuristic's UE decisions (nearest UAV by the positions the ground knows, the optimal
                partition rho*) and CPU (all of f_u,max, split equally among the served UEs), with the
@@ -28,9 +28,9 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.core import MecCore
+from mec.controllers import SlotView
 from mec.heuristic import served_centroids
-from rl.baselines import HeuristicController, RandomController
+from rl.baselines import HeuristicController, RandomController, full_cpu_uav_actions
 from uavflight.checks import require_in_range, require_positive
 
 
@@ -47,7 +47,7 @@ class ExportPolicy(Enum):
 class CentroidPilotParams:
     """Gains of the centroid pilot (SI units). None of these is in the paper; each says where it is from."""
 
-    # Cruise near the speed of least propulsion power: MODEL.md, P(V) has its minimum (97.7 W) near
+    # Cruise near the speed of least propulsion power: docs/model.md, P(V) has its minimum (97.7 W) near
     # 9.7 m/s, so this is the cheapest speed to travel at, and half of v_max.
     cruise_speed_mps: float = 9.7
     # Linear approach v = k d inside ~50 m: a 5 s time constant, five slots, slow against the one-slot
@@ -129,19 +129,6 @@ def _limit_norm(x: NDArray, limit: float) -> NDArray[np.float64]:
     return x * scale
 
 
-def accel_to_uav_action(accel_xy_mps2: NDArray, accel_max_mps2: float) -> NDArray[np.float64]:
-    """(B, M, 2) accelerations -> (B, M, 2) action components (||a|| / a_max, heading / 2 pi) in [0, 1].
-
-    The inverse of mec.spaces.uav_actions_to_commands' first two components (heading from +x toward +y).
-    """
-    a = np.asarray(accel_xy_mps2, dtype=np.float64)
-    magnitude = np.linalg.norm(a, axis=-1) / accel_max_mps2
-    if np.any(magnitude > 1.0 + 1e-9):
-        raise ValueError(f"accel_xy_mps2 has a norm above a_max = {accel_max_mps2} m/s^2")
-    heading = np.mod(np.arctan2(a[..., 1], a[..., 0]), 2.0 * np.pi) / (2.0 * np.pi)
-    return np.stack((np.minimum(magnitude, 1.0), heading), axis=-1)
-
-
 class CentroidHeuristicController:
     """The ``heuristic`` export policy: mec.heuristic for UEs and CPU, the centroid pilot for flight."""
 
@@ -149,23 +136,26 @@ class CentroidHeuristicController:
         self.params = params
         self._decisions = HeuristicController()
 
-    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        return self._decisions.ue_actions(core, obs)
+    def reset(self, view: SlotView) -> None:
+        self._decisions.reset(view)
 
-    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        limits = core.params.flight
-        actions = self._decisions.uav_actions(core, obs)  # CPU share 1, equal split, zero acceleration
-        centroid, _ = served_centroids(core.ue_xy_m, core.association, core.params.num_uavs)
+    def ue_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float64]:
+        return self._decisions.ue_actions(observations, view)
+
+    def uav_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float64]:
+        if view.ue_decisions is None:
+            raise ValueError("the UAVs act after the UEs: the view must hold this slot's UE decisions")
+        limits = view.params.flight
+        centroid, _ = served_centroids(view.ue_xy_m, view.ue_decisions.association, view.params.num_uavs)
         accel = centroid_accel_mps2(
-            core.fleet.known_xy_m(),
-            core.fleet.known_vel_xy_mps(),
+            view.uav_xy_known_m,
+            view.uav_vel_known_mps,
             centroid,
             accel_max_mps2=limits.accel_max_mps2,
             separation_min_m=limits.separation_min_m,
             params=self.params,
         )
-        actions[..., :2] = accel_to_uav_action(accel, limits.accel_max_mps2)
-        return actions
+        return full_cpu_uav_actions(view, accel)  # CPU share 1, equal split
 
 
 def hover_controller() -> HeuristicController:

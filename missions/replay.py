@@ -15,15 +15,14 @@ re-signed for the target with that key: the same message, sequence number and so
 whose timestamps start at the wall clock now and increase frame by frame (pymavlink's signing).
 MAVLink 1 frames cannot be signed and go out as recorded.
 
-Exit status 0 when the replay ran (complete or stopped at the bound: the summary says which), 2 when the
-tlog cannot be read or the arguments are wrong.
+Exit status (mec.cli) 0 when the replay ran (complete or stopped at the bound: the summary says which), 2
+when the tlog cannot be read or the arguments are wrong, 1 for any other failure (the network's, say).
 """
 
 from __future__ import annotations
 
 import argparse
 import re
-import sys
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -33,8 +32,10 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from uavflight import mavlink as mav
-from uavflight.tlog import read_tlog
+from mec.cli import parse_positive_number, run_cli
+from uavflight.mavlink.messages import mavlink2
+from uavflight.mavlink.signing import SIGNING_EPOCH_UNIX_US, SigningConfig
+from uavflight.mavlink.tlog import read_tlog
 
 DEFAULT_MAX_SECONDS = 600.0
 _TARGET = re.compile(r"^udpout:(?P<host>[^:\s]+):(?P<port>\d{1,5})$")
@@ -75,21 +76,21 @@ class ReplayResult:
 class _Resigner:
     """Packs each message again with its own source and sequence number, signed with a fresh timestamp."""
 
-    signing: mav.SigningConfig
+    signing: SigningConfig
     packer: Any = field(init=False)
 
     def __post_init__(self) -> None:
-        self.packer = mav.mavlink2.MAVLink(None)
+        self.packer = mavlink2.MAVLink(None)
         self.packer.signing.secret_key = self.signing.secret_key
         self.packer.signing.link_id = self.signing.link_id
         self.packer.signing.sign_outgoing = True
 
     def frame(self, msg: Any, now_unix_us: int) -> bytes | None:
         """The re-signed frame, or None for a MAVLink 1 frame (which has no signature)."""
-        if msg.get_msgbuf()[0] != mav.mavlink2.PROTOCOL_MARKER_V2:
+        if msg.get_msgbuf()[0] != mavlink2.PROTOCOL_MARKER_V2:
             return None
         p = self.packer
-        stamp = (now_unix_us - mav.SIGNING_EPOCH_UNIX_US) // 10  # MAVLink 2 signing ticks are 10 us
+        stamp = (now_unix_us - SIGNING_EPOCH_UNIX_US) // 10  # MAVLink 2 signing ticks are 10 us
         p.signing.timestamp = max(p.signing.timestamp, stamp)
         p.srcSystem, p.srcComponent, p.seq = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq()
         return bytes(msg.pack(p))
@@ -112,7 +113,7 @@ def replay_tlog(
     *,
     speed: float = 1.0,
     max_seconds: float = DEFAULT_MAX_SECONDS,
-    signing: mav.SigningConfig | None = None,
+    signing: SigningConfig | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
 ) -> ReplayResult:
@@ -171,16 +172,6 @@ def replay_tlog(
     )
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"{value} must be a finite number > 0")
-    return value
-
-
 def _target(text: str) -> str:
     try:
         parse_target(text)
@@ -193,10 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m missions.replay", description=__doc__.split("\n\n")[0])
     p.add_argument("tlog", type=Path, help="the tlog to send")
     p.add_argument("--to", type=_target, required=True, help="udpout:HOST:PORT, e.g. udpout:127.0.0.1:14550")
-    p.add_argument("--speed", type=_positive, default=1.0, help="time scale: 2 replays twice as fast (default 1)")
+    p.add_argument(
+        "--speed", type=parse_positive_number, default=1.0, help="time scale: 2 replays twice as fast (default 1)"
+    )
     p.add_argument(
         "--max-seconds",
-        type=_positive,
+        type=parse_positive_number,
         default=DEFAULT_MAX_SECONDS,
         help=f"stop after this much wall time (default {DEFAULT_MAX_SECONDS:g})",
     )
@@ -204,20 +197,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        signing = None if args.signing_key is None else mav.SigningConfig.from_key_file(args.signing_key)
-    except (ValueError, OSError) as exc:
-        parser.error(str(exc))
-    try:
-        result = replay_tlog(args.tlog, args.to, speed=args.speed, max_seconds=args.max_seconds, signing=signing)
-    except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+def _run(args: argparse.Namespace) -> int:
+    signing = None if args.signing_key is None else SigningConfig.from_key_file(args.signing_key)
+    result = replay_tlog(args.tlog, args.to, speed=args.speed, max_seconds=args.max_seconds, signing=signing)
     print(result.describe())
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -20,20 +20,21 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight import mavlink as mav
-from uavflight.tlog import read_tlog
+from uavflight.mavlink.messages import MAV_FRAME_LOCAL_NED, mavlink2
+from uavflight.mavlink.signing import SigningConfig
+from uavflight.mavlink.tlog import read_tlog
 
 _SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 _FIX = "LOCAL_POSITION_NED"
 _IGNORE_VEL = (
-    mav.mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
-    | mav.mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
-    | mav.mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 )
 _IGNORE_ACC = (
-    mav.mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mav.mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
-    | mav.mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 )
 
 
@@ -91,8 +92,8 @@ class TlogTracks:
         return (np.asarray(times_us, dtype=np.int64) - self.start_time_us) / 1e6
 
 
-def read_tracks(path: str | Path, *, signing: mav.SigningConfig | None = None) -> TlogTracks:
-    """Read a tlog with pymavlink (``uavflight.tlog.read_tlog``) and rebuild every UAV's tracks.
+def read_tracks(path: str | Path, *, signing: SigningConfig | None = None) -> TlogTracks:
+    """Read a tlog with pymavlink (``uavflight.mavlink.tlog.read_tlog``) and rebuild every UAV's tracks.
 
     ValueError when the file is not a tlog, is truncated or corrupt (read_tlog's message), fails the
     signature check with ``signing``, or holds setpoints that cannot be validated (module docstring).
@@ -112,10 +113,10 @@ def read_tracks(path: str | Path, *, signing: mav.SigningConfig | None = None) -
         src = msg.get_srcSystem()
         by_system.setdefault(src, Counter())[kind] += 1
         if kind == _SETPOINT:
-            if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED:
+            if msg.coordinate_frame != MAV_FRAME_LOCAL_NED:
                 raise ValueError(
                     f"{path}: a {_SETPOINT} to system {msg.target_system} at tlog time {time_us} us is in "
-                    f"frame {msg.coordinate_frame}: only MAV_FRAME_LOCAL_NED ({mav.MAV_FRAME_LOCAL_NED}) is validated"
+                    f"frame {msg.coordinate_frame}: only MAV_FRAME_LOCAL_NED ({MAV_FRAME_LOCAL_NED}) is validated"
                 )
             sp_times.append(time_us)
             sp_rows.append(

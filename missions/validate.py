@@ -2,7 +2,7 @@
 
 The tlog is read with pymavlink; each UAV's reference is rebuilt from the setpoints it was sent and its
 flown trajectory from the LOCAL_POSITION_NED telemetry it sent (``missions.tlog_tracks``), and the
-``uavflight.limits`` validator runs on them:
+``uavflight.guidance.limits`` validator runs on them:
 
     reference (setpoints)   speed <= v_max and acceleration <= a_max from the setpoints' own velocity
                             and acceleration fields (positions are differenced only where a type mask
@@ -20,7 +20,8 @@ options override single fields. ``--signing-key FILE`` also checks every frame's
 
 Exit status: 0 when every check holds; 1 with the list of violations; 2 when the file cannot be read
 (missing, not a tlog, truncated, corrupt, a failed signature) or holds nothing to validate, with a
-message that says which. ``--json`` prints one object: ok, file, uavs, messages (per type), violations
+message that says which (mec.cli's one mapping, which also gives 1 for an unexpected failure, its one-line
+message on stderr and no JSON). ``--json`` prints one object: ok, file, uavs, messages (per type), violations
 (each with sysid, time_s since the log's first record, time_unix_us, quantity, value, limit, and
 other_sysid for a separation), and the checks, extremes and limits used.
 """
@@ -30,33 +31,26 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mec.config_io import from_jsonable, to_jsonable
+from mec.cli import EXIT_BAD_INPUT, EXIT_OK, run_cli
+from mec.config_io import from_jsonable, read_json_file, to_jsonable
 from missions.tlog_tracks import TlogTracks, read_tracks
-from uavflight import mavlink as mav
 from uavflight.frames import ned_to_xyz
-from uavflight.limits import (
-    REFERENCE_CHECKS,
-    KinematicLimits,
-    Quantity,
-    ValidationReport,
-    validate_trajectory,
-)
+from uavflight.guidance.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, ValidationReport, validate_trajectory
+from uavflight.mavlink.signing import SigningConfig
 
 #: Relative slack on every limit for the float32 rounding of the wire (module docstring).
 WIRE_SLACK = 1e-5
 _PER_UAV_FLOWN = frozenset({Quantity.REGION, Quantity.ALTITUDE})
 _PAIR_FLOWN = frozenset({Quantity.SEPARATION})
 
-EXIT_OK = 0
-EXIT_VIOLATIONS = 1
-EXIT_UNREADABLE = 2
+EXIT_VIOLATIONS = 1  # this CLI's own outcome, beside mec.cli's EXIT_OK and EXIT_BAD_INPUT
+EXIT_UNREADABLE = EXIT_BAD_INPUT
 
 
 @dataclass(frozen=True)
@@ -224,7 +218,7 @@ def _in_tlog_terms(tracks: TlogTracks, report: ValidationReport) -> list[Mission
 
 
 def validate_tlog(
-    path: str | Path, limits: KinematicLimits | None = None, *, signing: mav.SigningConfig | None = None
+    path: str | Path, limits: KinematicLimits | None = None, *, signing: SigningConfig | None = None
 ) -> MissionCheck:
     """Read and validate a tlog (ValueError or OSError when it cannot be read or validated); limits as in
     validate_tracks."""
@@ -263,12 +257,7 @@ def limits_from_args(args: argparse.Namespace) -> KinematicLimits:
     """The limits the options describe (ValueError naming the field or file that does not fit)."""
     limits = KinematicLimits()
     if args.limits is not None:
-        try:
-            data = json.loads(Path(args.limits).read_text())
-        except OSError as exc:
-            raise ValueError(f"--limits {args.limits}: cannot read it ({exc.strerror})") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--limits {args.limits}: not JSON ({exc})") from None
+        data = read_json_file(args.limits, "--limits")
         if isinstance(data, dict) and isinstance(data.get("limits"), dict):
             data = data["limits"]
         limits = from_jsonable(KinematicLimits, data, f"--limits {args.limits}")
@@ -280,24 +269,22 @@ def limits_from_args(args: argparse.Namespace) -> KinematicLimits:
     return dataclasses.replace(limits, **changes) if changes else limits
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        limits = limits_from_args(args)
-        signing = None if args.signing_key is None else mav.SigningConfig.from_key_file(args.signing_key)
-    except (ValueError, OSError) as exc:
-        parser.error(str(exc))
+def _run(args: argparse.Namespace) -> int:
+    limits = limits_from_args(args)
+    signing = None if args.signing_key is None else SigningConfig.from_key_file(args.signing_key)
     try:
         check = validate_tlog(args.tlog, limits, signing=signing)
     except (ValueError, OSError) as exc:
         message = str(exc) if isinstance(exc, ValueError) else f"{args.tlog}: cannot read it ({exc.strerror})"
-        if args.json:
+        if args.json:  # a reader of --json output gets the failure there too, not only on stderr
             print(json.dumps({"ok": False, "file": str(args.tlog), "error": message}))
-        print(f"error: {message}", file=sys.stderr)
-        return EXIT_UNREADABLE
+        raise ValueError(message) from None  # run_cli: on stderr, exit EXIT_UNREADABLE
     print(json.dumps(check.to_dict(), indent=2) if args.json else check.summary())
     return EXIT_OK if check.ok else EXIT_VIOLATIONS
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

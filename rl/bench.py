@@ -20,19 +20,24 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
            them, random actions
   train    train.{ideal,ruckig}.env_steps_per_s (world-slots per second with learning, one iteration of the
            default n_envs worlds x 200 slots), train.*.share.{env,inference,update}
-``--quick`` shrinks every measurement (for the smoke test); its figures are not the README's.
+``--quick`` shrinks every measurement (for the smoke test); its figures are not docs/performance.md's.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Callable
 
 import numpy as np
 
+from mec.cli import add_progress_arguments, parse_positive_number, run_cli
+from mec.progress import Progress
+
 SECTIONS = ("mavlink", "flight", "tracking", "model", "env", "train")
+PROG = "python -m rl.bench"
 
 
 def _rate(fn: Callable[[], int], min_seconds: float) -> float:
@@ -52,26 +57,27 @@ def _random_commands(rng: np.random.Generator, b: int, m: int, a_max: float) -> 
 
 
 def bench_mavlink(seconds: float) -> dict[str, float]:
-    from uavflight import mavlink as mav
-    from uavflight.mavlink_links import MemoryPipe
+    from uavflight.mavlink.endpoint import MavEndpoint
+    from uavflight.mavlink.links import ByteStream, MemoryPipe
+    from uavflight.mavlink.messages import GROUND_COMPID, GROUND_SYSID, VEHICLE_COMPID, setpoint_local_ned
 
     pipe = MemoryPipe()
-    ground = mav.MavEndpoint(pipe.ground, mav.GROUND_SYSID, mav.GROUND_COMPID)
-    vehicle = mav.MavEndpoint(pipe.vehicle, 1, mav.VEHICLE_COMPID)
-    msg = mav.setpoint_local_ned(1, 0, (1.0, 2.0, -200.0), (3.0, 4.0, 0.0), (0.5, 0.5, 0.0))
+    ground = MavEndpoint(pipe.ground, GROUND_SYSID, GROUND_COMPID)
+    vehicle = MavEndpoint(pipe.vehicle, 1, VEHICLE_COMPID)
+    msg = setpoint_local_ned(1, 0, (1.0, 2.0, -200.0), (3.0, 4.0, 0.0), (0.5, 0.5, 0.0))
     t_us = [1_735_689_600_000_000]
 
     def encode() -> int:
         for i in range(10):
             t_us[0] += 100_000
-            mav.setpoint_local_ned(1, i, (1.0, 2.0, -200.0), (3.0, 4.0, 0.0), (0.5, 0.5, 0.0), into=msg)
+            setpoint_local_ned(1, i, (1.0, 2.0, -200.0), (3.0, 4.0, 0.0), (0.5, 0.5, 0.0), into=msg)
             ground.send(msg, t_us[0])
         return 10
 
     enc = _rate(encode, seconds)
     pipe.vehicle.recv()  # drop what the encoder timing sent
 
-    def parse_rate(endpoint: mav.MavEndpoint) -> float:
+    def parse_rate(endpoint: MavEndpoint) -> float:
         for _ in range(2000):
             encode()
         start = time.perf_counter()
@@ -83,7 +89,7 @@ def bench_mavlink(seconds: float) -> dict[str, float]:
 
     dec = parse_rate(vehicle)
     # The same frames as one byte stream (what a UDP link or a tlog gives): pymavlink's stream parser.
-    stream_dec = parse_rate(mav.MavEndpoint(mav.ByteStream(pipe.vehicle), 1, mav.VEHICLE_COMPID))
+    stream_dec = parse_rate(MavEndpoint(ByteStream(pipe.vehicle), 1, VEHICLE_COMPID))
     return {
         "mavlink.encode_frames_per_s": enc,
         "mavlink.parse_frames_per_s": dec,
@@ -92,10 +98,11 @@ def bench_mavlink(seconds: float) -> dict[str, float]:
 
 
 def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
-    from uavflight.estimation import PositionEstimator
-    from uavflight.fleet import Fleet, FleetConfig, FlightMode
-    from uavflight.limits import KinematicLimits
-    from uavflight.profile import JerkLimitedPlanner
+    from uavflight.fleet.config import FleetConfig, FlightMode
+    from uavflight.fleet.fleet import Fleet
+    from uavflight.ground.estimator import PositionEstimator
+    from uavflight.guidance.limits import KinematicLimits
+    from uavflight.guidance.planner import JerkLimitedPlanner
     from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
 
     b, m = (2, 5) if quick else (8, 5)
@@ -179,8 +186,9 @@ def bench_tracking(quick: bool) -> dict[str, float]:
 
 
 def _tracking(quick: bool, setpoint_rate_hz: float, prefix: str) -> dict[str, float]:
-    from uavflight.fleet import Fleet, FleetConfig, FlightMode
-    from uavflight.limits import KinematicLimits
+    from uavflight.fleet.config import FleetConfig, FlightMode
+    from uavflight.fleet.fleet import Fleet
+    from uavflight.guidance.limits import KinematicLimits
 
     b, m, slots = (1, 2, 10) if quick else (2, 5, 150)
     limits = KinematicLimits()
@@ -268,7 +276,7 @@ def bench_env(seconds: float, quick: bool) -> dict[str, float]:
     import dataclasses
 
     from mec.core import EnvConfig
-    from uavflight.fleet import FleetConfig, FlightMode
+    from uavflight.fleet.config import FleetConfig, FlightMode
 
     ideal = EnvConfig()
     ruckig = dataclasses.replace(ideal, fleet=FleetConfig(mode=FlightMode.RUCKIG))
@@ -280,7 +288,7 @@ def bench_env(seconds: float, quick: bool) -> dict[str, float]:
     if not quick:
         two = dataclasses.replace(ruckig, fleet=FleetConfig(mode=FlightMode.RUCKIG, workers=2))
         out["env.ruckig.b8.workers2.world_slots_per_s"] = _env_rate(two, 8, seconds)
-        # The cheapest cut of the MAVLink work measured: setpoints at the LOCAL_POSITION_NED rate (README, Speed).
+        # The cheapest cut of the MAVLink work measured: setpoints at the LOCAL_POSITION_NED rate (docs/performance.md).
         four = dataclasses.replace(two, fleet=dataclasses.replace(two.fleet, setpoint_rate_hz=4.0))
         out["env.ruckig.b8.workers2.setpoints4hz.world_slots_per_s"] = _env_rate(four, 8, seconds)
     return out
@@ -310,43 +318,63 @@ def bench_train(quick: bool) -> dict[str, float]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m rl.bench", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object of figures keyed by name")
     p.add_argument("--quick", action="store_true", help="tiny sizes and short timings (a smoke test)")
     p.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
-    p.add_argument("--seconds", type=float, default=None, help="minimum timing per figure (default 3, quick 0.2)")
-    args = p.parse_args(argv)
+    p.add_argument(
+        "--seconds", type=parse_positive_number, help="minimum timing per figure (> 0; default 3, quick 0.2)"
+    )
+    add_progress_arguments(p)
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
     seconds = args.seconds if args.seconds is not None else (0.2 if args.quick else 3.0)
-    if seconds <= 0:
-        p.error(f"--seconds {seconds}: must be > 0")
     import torch
 
     torch.set_num_threads(1)
     sections = args.only or list(SECTIONS)
     figures: dict[str, float] = {}
     printed: set[str] = set()
-    for section in sections:
-        if section == "mavlink":
-            figures.update(bench_mavlink(seconds))
-        elif section == "flight":
-            figures.update(bench_flight(seconds, args.quick))
-        elif section == "tracking":
-            figures.update(bench_tracking(args.quick))
-        elif section == "model":
-            figures.update(bench_model(seconds, args.quick))
-        elif section == "env":
-            figures.update(bench_env(seconds, args.quick))
-        elif section == "train":
-            figures.update(bench_train(args.quick))
-        if not args.json:
-            prefix = {"model": "mec", "tracking": "flight"}.get(section, section)
-            for key in sorted(k for k in figures if k.split(".")[0] == prefix and k not in printed):
-                print(f"{key:<48} {figures[key]:>12.4g}", flush=True)
-                printed.add(key)
+    print(
+        f"{PROG}: sections {', '.join(sections)}, at least {seconds:g} s per figure; the figures go to stdout"
+        + (" as one JSON object at the end" if args.json else ", each section's as it ends"),
+        file=sys.stderr,
+        flush=True,
+    )
+    progress = Progress(
+        len(sections), unit="sections", desc="bench", enabled=not args.no_progress, log_every_s=args.log_every
+    )
+    with progress:
+        for section in sections:
+            progress.update(0, now=section)
+            if section == "mavlink":
+                figures.update(bench_mavlink(seconds))
+            elif section == "flight":
+                figures.update(bench_flight(seconds, args.quick))
+            elif section == "tracking":
+                figures.update(bench_tracking(args.quick))
+            elif section == "model":
+                figures.update(bench_model(seconds, args.quick))
+            elif section == "env":
+                figures.update(bench_env(seconds, args.quick))
+            elif section == "train":
+                figures.update(bench_train(args.quick))
+            if not args.json:
+                prefix = {"model": "mec", "tracking": "flight"}.get(section, section)
+                for key in sorted(k for k in figures if k.split(".")[0] == prefix and k not in printed):
+                    progress.write(f"{key:<48} {figures[key]:>12.4g}")
+                    printed.add(key)
+            progress.update(1, done=section)
     if args.json:
         print(json.dumps(figures))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

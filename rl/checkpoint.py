@@ -39,11 +39,19 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path}: no such file")
+    _require_whole_archive(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, zipfile.BadZipFile, pickle.UnpicklingError, ValueError, OSError) as exc:
+    except pickle.UnpicklingError:
+        # torch's message here advises loading with weights_only=False: wrong for a file we did not write.
         raise CheckpointError(
-            f"checkpoint {path}: not a readable torch checkpoint (corrupt or truncated): {exc}"
+            f"checkpoint {path}: holds objects other than tensors and plain values, which the safe loader refuses "
+            "(a uavmec checkpoint holds none, so this is not one; it is not loaded unsafely)"
+        ) from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
+        raise CheckpointError(
+            f"checkpoint {path}: corrupt: a zip archive whose contents do not read back as a torch checkpoint "
+            f"({type(exc).__name__})"
         ) from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
@@ -54,9 +62,36 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return payload
 
 
+#: How every zip archive, and so every file torch.save writes, begins.
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _require_whole_archive(path: Path) -> None:
+    """CheckpointError in our words for the files torch.load would fail on with its own (empty, not a zip
+    archive, cut short); a whole archive passes."""
+    try:
+        size = path.stat().st_size
+        with path.open("rb") as handle:
+            head = handle.read(len(_ZIP_MAGIC))
+    except OSError as exc:
+        raise CheckpointError(f"checkpoint {path}: cannot read it ({exc.strerror})") from None
+    if size == 0:
+        raise CheckpointError(f"checkpoint {path}: the file is empty (0 bytes), not a checkpoint")
+    if zipfile.is_zipfile(path):
+        return
+    if head == _ZIP_MAGIC:
+        raise CheckpointError(
+            f"checkpoint {path}: truncated: it begins as a torch checkpoint but its end is missing ({size} bytes; "
+            "corrupt or cut short, e.g. copied while it was written)"
+        )
+    raise CheckpointError(
+        f"checkpoint {path}: not a checkpoint: not the zip archive torch.save writes ({size} bytes of something else)"
+    )
+
+
 def checkpoint_config(payload: dict[str, Any], path: Path) -> TrainConfig:
     try:
-        return TrainConfig.from_json(payload["config_json"])
+        return TrainConfig.from_json(payload["config_json"], f"checkpoint {path}")
     except ValueError as exc:
         raise CheckpointError(f"checkpoint {path}: its config does not read back: {exc}") from None
 
@@ -74,7 +109,8 @@ def require_same_config(saved: TrainConfig, current: TrainConfig, path: Path, it
         listed = "; ".join(diffs[:8]) + ("; ..." if len(diffs) > 8 else "")
         raise CheckpointError(
             f"checkpoint {path} was made for another configuration (saved != now): {listed}. "
-            "Resume with the command that started the run, or start a new --out."
+            "Resume with --out and --resume alone (they read the run's own config.json; a larger --episodes may "
+            "go with them), or start a new --out."
         )
     if iteration > current.iterations:
         raise CheckpointError(

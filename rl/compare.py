@@ -6,8 +6,9 @@ differ in nothing but the seed; for each group the table gives, per
 figure, the mean and standard deviation over the group's seeds of each run's mean over its last
 ``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
 adds the uniform-random policy and the heuristic of ``mec.inspect``, evaluated on the same scenario and
-flight mode (``--baseline-episodes`` worlds, seeds 0..2). The convergence curves themselves are in each
-run's TensorBoard scalars: ``tensorboard --logdir runs``.
+flight mode (``--baseline-episodes`` worlds, seeds 0..2), with progress on stderr. The convergence curves
+themselves: ``python -m rl.plot RUN_DIR ... --out curves.png`` (the same grouping), or each run's TensorBoard
+scalars (``tensorboard --logdir runs``).
 """
 
 from __future__ import annotations
@@ -22,21 +23,25 @@ from pathlib import Path
 
 import numpy as np
 
+from mec.cli import add_progress_arguments, parse_count, run_cli
 from mec.config_io import to_jsonable
 from mec.core import EnvConfig
+from mec.progress import Progress
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
 from rl.mappo import MappoConfig
 from rl.trainer import CONFIG, METRICS, evaluation_episode
 
 FIGURES = ("weighted_energy_j", "ue_energy_j", "uav_energy_j", "deadline_met_wc", "deadline_met_real", "ue_reward")
+PROG = "python -m rl.compare"
+BASELINE_SEEDS = 3  # seeds 0..2 (module docstring)
 
 
 def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfig]:
     config_path, metrics_path = run / CONFIG, run / METRICS
     if not config_path.is_file() or not metrics_path.is_file():
         raise ValueError(f"{run}: not a run folder (needs {CONFIG} and {METRICS})")
-    config = TrainConfig.from_json(config_path.read_text())
+    config = TrainConfig.from_json(config_path.read_text(), str(config_path))
     with metrics_path.open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     if len(rows) < last:
@@ -96,10 +101,12 @@ def baseline_envs(runs: list[Path], configs: list[TrainConfig]) -> dict[str, Env
     return {flight: env for flight, (_, env) in envs.items()}
 
 
-def baseline_figures(env: EnvConfig, baseline: Baseline, episodes: int, seeds: int) -> list[dict[str, float]]:
+def baseline_figures(
+    env: EnvConfig, baseline: Baseline, episodes: int, seeds: int, progress: Progress | None = None
+) -> list[dict[str, float]]:
     out = []
     for seed in range(seeds):
-        summary = evaluation_episode(env, controller_for(baseline, seed), episodes, seed)
+        summary = evaluation_episode(env, controller_for(baseline, seed), episodes, seed, progress)
         out.append({key: float(np.mean(getattr(summary, key))) for key in FIGURES})
     return out
 
@@ -116,36 +123,52 @@ def table(groups: dict[str, list[dict[str, float]]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m rl.compare", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path, help="run folders of python -m rl.train")
-    p.add_argument("--last", type=int, default=20, help="training episodes averaged at the end of each run")
+    p.add_argument("--last", type=parse_count, default=20, help="training episodes averaged at the end of each run")
     p.add_argument("--baselines", action="store_true", help="add the random policy and the heuristic")
-    p.add_argument("--baseline-episodes", type=int, default=20, help="worlds per baseline evaluation seed")
+    p.add_argument("--baseline-episodes", type=parse_count, default=20, help="worlds per baseline evaluation seed")
     p.add_argument("--json", action="store_true", help="print the groups as JSON instead of a table")
-    args = p.parse_args(argv)
-    if args.last < 1 or args.baseline_episodes < 1:
-        p.error("--last and --baseline-episodes must be >= 1")
+    add_progress_arguments(p)
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
     groups: dict[str, list[dict[str, float]]] = defaultdict(list)
     configs = []
-    try:
-        for run in args.runs:
-            name, figures, config = run_figures(run, args.last)
-            groups[name].append(figures)
-            configs.append(config)
-        check_one_config_per_group(args.runs, configs)
-        envs = baseline_envs(args.runs, configs) if args.baselines else {}
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for flight, env in envs.items():
-        for baseline in Baseline:
-            groups[f"{baseline.value}/{flight}"] = baseline_figures(env, baseline, args.baseline_episodes, 3)
+    for run in args.runs:
+        name, figures, config = run_figures(run, args.last)
+        groups[name].append(figures)
+        configs.append(config)
+    check_one_config_per_group(args.runs, configs)
+    envs = baseline_envs(args.runs, configs) if args.baselines else {}
+    if envs:
+        print(
+            f"{PROG}: evaluating the baselines ({', '.join(b.value for b in Baseline)}) in the runs' "
+            f"{' and '.join(envs)} environments, {BASELINE_SEEDS} seeds x {args.baseline_episodes} episodes each; "
+            "the table goes to stdout",
+            file=sys.stderr,
+            flush=True,
+        )
+    slots = sum(env.params.scenario.num_slots for env in envs.values()) * len(Baseline) * BASELINE_SEEDS
+    with Progress(
+        slots, unit="slots", desc="baselines", enabled=bool(envs) and not args.no_progress, log_every_s=args.log_every
+    ) as progress:
+        for flight, env in envs.items():
+            for baseline in Baseline:
+                groups[f"{baseline.value}/{flight}"] = baseline_figures(
+                    env, baseline, args.baseline_episodes, BASELINE_SEEDS, progress
+                )
     if args.json:
         print(json.dumps(groups))
     else:
         print(table(groups))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -6,19 +6,19 @@ kinematics (``--flight ideal``); the README's main job adds ``--flight ruckig``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from mec.config_io import from_jsonable, to_jsonable, with_overrides
+from mec.config_io import from_jsonable, read_json_file, to_jsonable
+from mec.config_upgrade import upgrade_train_document
 from mec.core import EnvConfig
 from rl.distributions import PolicyDistribution
 from rl.mappo import MappoConfig
 from uavflight.checks import require_enum, require_int_at_least
-from uavflight.fleet import FleetConfig
+from uavflight.fleet.config import FleetConfig
 
 
 class Algo(Enum):
@@ -77,23 +77,13 @@ class TrainConfig:
         return json.dumps(to_jsonable(self), indent=2)
 
     @classmethod
-    def from_json(cls, text: str) -> TrainConfig:
-        return from_jsonable(cls, json.loads(text))
+    def from_json(cls, text: str, where: str = "config") -> TrainConfig:
+        """A config as to_json writes it, or as an earlier version wrote it (mec.config_upgrade)."""
+        return from_jsonable(cls, upgrade_train_document(json.loads(text), where))
 
     @classmethod
     def from_file(cls, path: Path) -> TrainConfig:
-        try:
-            text = Path(path).read_text()
-        except OSError as exc:
-            raise ValueError(f"config file {path}: cannot read it ({exc.strerror})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"config file {path}: not JSON ({exc})") from None
-        return from_jsonable(cls, data)
-
-    def overridden(self, overrides: dict[str, Any]) -> TrainConfig:
-        return with_overrides(self, overrides)
+        return from_jsonable(cls, upgrade_train_document(read_json_file(path, "config file"), f"config file {path}"))
 
 
 def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -110,8 +100,3 @@ def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
 
     walk(ja, jb, prefix)
     return out
-
-
-def replace_env(config: TrainConfig, **changes: Any) -> TrainConfig:
-    """config with fields of its EnvConfig replaced (params=..., fleet=...)."""
-    return dataclasses.replace(config, env=dataclasses.replace(config.env, **changes))

@@ -16,27 +16,34 @@ decisions replaced through the actions (so the environment sees nothing but acti
   both       both of these
   local      rho = 0 for every UE (no offloading at all)
 Each row has the evaluation figures of ``rl.evaluate``. A decision whose replacement lifts the UE reward
-is one the learner did not find; the README's "Training results" reads its checkpoints this way.
+is one the learner did not find; docs/results.md reads its checkpoints this way.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 
-from mec.core import MecCore
+from mec.action_codec import ActionCodec
+from mec.cli import add_progress_arguments, add_seed_argument, parse_count, run_cli
+from mec.controllers import SlotView
 from mec.heuristic import nearest_uav
-from rl.checkpoint import CheckpointError
+from mec.progress import Progress
 from rl.rollout import PolicyController
 from rl.trainer import evaluation_episode, load_policy, summarise
-from uavflight.fleet import FlightMode
+from uavflight.fleet.config import FlightMode
+
+PROG = "python -m rl.diagnose"
 
 
 class Override(Enum):
@@ -103,39 +110,51 @@ class DiagnosticController:
         self.behaviour = Behaviour()
         self._nearest: np.ndarray | None = None
 
-    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        actions = np.array(self.policy.ue_actions(core, obs), dtype=np.float64)
-        m = core.params.num_uavs
-        self._nearest = nearest_uav(core.ue_xy_m, core.fleet.known_xy_m())
+    def reset(self, view: SlotView) -> None:
+        self.policy.reset(view)
+
+    def ue_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float64]:
+        # The overrides write the policy's own actions (field by field), so what the policy chose elsewhere,
+        # clipping included, reaches the core unchanged.
+        actions = np.array(self.policy.ue_actions(observations, view), dtype=np.float64)
+        codec = ActionCodec.of(view.params)
+        self._nearest = nearest_uav(view.ue_xy_m, view.uav_xy_known_m)
         if self.override.nearest:
-            actions[..., :m] = 0.0
-            np.put_along_axis(actions[..., :m], self._nearest[..., None], 1.0, axis=-1)
+            actions[..., codec.ue_scores] = codec.association_scores(self._nearest)
         if self.override is Override.LOCAL:
-            actions[..., m] = 0.0  # rho_hat = -epsilon, so rho = 0
+            actions[..., codec.ue_rho] = 0.0  # rho_hat = -epsilon, so rho = 0
         return actions
 
-    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        # act_ues has run: core.association and core.rho are this slot's UE decisions.
-        assert self._nearest is not None
-        actions = np.array(self.policy.uav_actions(core, obs), dtype=np.float64)
+    def uav_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float64]:
+        assert self._nearest is not None and view.ue_decisions is not None
+        actions = np.array(self.policy.uav_actions(observations, view), dtype=np.float64)
+        codec = ActionCodec.of(view.params)
         if self.override.full_cpu:
-            actions[..., 2:] = 1.0
+            actions[..., codec.uav_cpu_share] = 1.0
+            actions[..., codec.uav_split] = 1.0
         record = self.behaviour
-        record.ue_slots += core.association.size
-        record.nearest += int((core.association == self._nearest).sum())
-        record.rho_sum += float(core.rho.sum())
-        record.local += int((core.rho == 0.0).sum())
-        clipped = np.clip(actions, 0.0, 1.0)
-        record.uav_slots += clipped.shape[0] * clipped.shape[1]
-        record.cpu_share_sum += float(clipped[..., 2].sum())
-        record.split_ratios.extend(split_min_ratio(core.association, clipped[..., 3:]).tolist())
+        ue = view.ue_decisions
+        record.ue_slots += ue.association.size
+        record.nearest += int((ue.association == self._nearest).sum())
+        record.rho_sum += float(ue.rho.sum())
+        record.local += int((ue.rho == 0.0).sum())
+        uav = codec.decode_uav(np.clip(actions, 0.0, 1.0))  # as the core reads them
+        record.uav_slots += uav.cpu_share.size
+        record.cpu_share_sum += float(uav.cpu_share.sum())
+        record.split_ratios.extend(split_min_ratio(ue.association, uav.cpu_split).tolist())
         return actions
 
 
 def diagnose(
-    checkpoint: Path, episodes: int, seed: int, flight: FlightMode | None = None, deterministic: bool = False
+    checkpoint: Path,
+    episodes: int,
+    seed: int,
+    flight: FlightMode | None = None,
+    deterministic: bool = False,
+    progress: Callable[[int], Progress] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """{override name: figures} for the policy itself and every counterfactual (module docstring)."""
+    """{override name: figures} for the policy itself and every counterfactual (module docstring); progress, if
+    given, makes the Progress that counts the slots of every row from their number."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes = {episodes!r}: must be a whole number >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -146,11 +165,14 @@ def diagnose(
         env = env.with_flight(flight)
     policy = PolicyController(ue, uav, deterministic=deterministic)
     out: dict[str, dict[str, float]] = {}
-    for override in Override:
-        torch.manual_seed(seed)  # the same policy samples in every row, where the decisions allow
-        controller = DiagnosticController(policy, override)
-        figures = summarise(evaluation_episode(env, controller, episodes, seed))
-        out[override.value] = {**controller.behaviour.figures(), **figures}
+    with contextlib.ExitStack() as stack:
+        slots = len(Override) * env.params.scenario.num_slots
+        counter = None if progress is None else stack.enter_context(progress(slots))
+        for override in Override:
+            torch.manual_seed(seed)  # the same policy samples in every row, where the decisions allow
+            controller = DiagnosticController(policy, override)
+            figures = summarise(evaluation_episode(env, controller, episodes, seed, counter))
+            out[override.value] = {**controller.behaviour.figures(), **figures}
     return out
 
 
@@ -169,13 +191,16 @@ ROW_KEYS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m rl.diagnose", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", type=Path, required=True, help="a checkpoint.pt of python -m rl.train")
-    p.add_argument("--episodes", type=int, default=4, help="worlds of the one batched episode per row (default 4)")
+    p.add_argument(
+        "--episodes", type=parse_count, default=4, help="worlds of the one batched episode per row (default 4)"
+    )
     p.add_argument("--flight", choices=[f.value for f in FlightMode], help="flight mode (default: the checkpoint's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the worlds and of the policy's samples (default 0)")
+    add_seed_argument(p, help_text="seed of the worlds and of the policy's samples (>= 0; default 0)")
     p.add_argument("--deterministic", action="store_true", help="the policy's mean actions instead of samples")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_progress_arguments(p)
     return p
 
 
@@ -187,19 +212,26 @@ def format_table(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        flight = FlightMode(args.flight) if args.flight else None
-        rows = diagnose(args.checkpoint, args.episodes, args.seed, flight, args.deterministic)
-    except CheckpointError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        parser.error(str(exc))
+def _run(args: argparse.Namespace) -> int:
+    flight = FlightMode(args.flight) if args.flight else None
+
+    def progress(slots: int) -> Progress:
+        # Called once the checkpoint has been read: a bad one gets its error alone.
+        print(
+            f"{PROG}: {len(Override)} rows ({', '.join(o.value for o in Override)}) of {args.episodes} episodes "
+            f"each for {args.checkpoint}, seed {args.seed}; the table goes to stdout",
+            file=sys.stderr,
+            flush=True,
+        )
+        return Progress(slots, unit="slots", desc="diagnose", enabled=not args.no_progress, log_every_s=args.log_every)
+
+    rows = diagnose(args.checkpoint, args.episodes, args.seed, flight, args.deterministic, progress)
     print(json.dumps(rows) if args.json else format_table(rows))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -2,77 +2,91 @@
 
 ``--checkpoint PATH`` evaluates the policy in the configuration it was trained in, or in the other flight
 mode with ``--flight``. ``--policy random|heuristic`` evaluates a baseline on the default scenario (or
-``--ues``/``--uavs``/``--flight``). The figures carry the names of the training metrics; ``--json``
-prints them as one object (means over the episodes, and ``*_std``).
+``--ues``/``--uavs``/``--flight``, or ``--config``/``--set`` reaching ``env.*``: mec.cli). The figures carry
+the names of the training metrics; ``--json`` prints them as one object (means over the episodes, and
+``*_std``).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
 
+from mec.cli import (
+    add_config_arguments,
+    add_progress_arguments,
+    add_scenario_arguments,
+    configured,
+    parse_count,
+    run_cli,
+)
 from mec.core import EnvConfig
+from mec.progress import Progress
 from rl.baselines import Baseline, controller_for
-from rl.checkpoint import CheckpointError
 from rl.rollout import PolicyController
 from rl.trainer import evaluation_episode, load_policy, summarise
-from uavflight.fleet import FlightMode
+from uavflight.fleet.config import FlightMode
+
+#: Where --set and --config reach in this CLI (mec.cli), for a baseline: the whole environment.
+CONFIG_ROOT = "env"
+PROG = "python -m rl.evaluate"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    scenario = EnvConfig().params.scenario
-    p = argparse.ArgumentParser(prog="python -m rl.evaluate", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", type=Path, help="a checkpoint.pt of python -m rl.train")
     source.add_argument("--policy", choices=[b.value for b in Baseline], help="a baseline instead")
-    p.add_argument("--episodes", type=int, default=10, help="episodes (worlds of one batched episode), default 10")
+    p.add_argument(
+        "--episodes", type=parse_count, default=10, help="episodes (worlds of one batched episode), default 10"
+    )
     p.add_argument("--flight", choices=[f.value for f in FlightMode], help="flight mode (default: the checkpoint's)")
-    p.add_argument("--ues", type=int, help=f"K for a baseline (default {scenario.num_ues})")
-    p.add_argument("--uavs", type=int, help=f"M for a baseline (default {scenario.num_uavs})")
-    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation worlds (default 0)")
+    add_scenario_arguments(
+        p, slots_flag=None, note=", for a baseline", seed_help="seed of the evaluation worlds (>= 0; default 0)"
+    )
+    add_config_arguments(p, root=CONFIG_ROOT)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_progress_arguments(p)
     return p
 
 
 def evaluate(args: argparse.Namespace) -> dict:
-    if args.episodes < 1:
-        raise ValueError(f"--episodes {args.episodes}: must be >= 1")
     if args.checkpoint is not None:
-        if args.ues is not None or args.uavs is not None:
-            raise ValueError("--ues/--uavs apply to baselines; a checkpoint runs the scenario it was trained on")
+        if args.ues is not None or args.uavs is not None or args.config is not None or args.set:
+            raise ValueError(
+                "--ues/--uavs/--config/--set apply to baselines; a checkpoint runs the configuration it was "
+                "trained in (--flight excepted)"
+            )
         config, ue, uav = load_policy(args.checkpoint)
         env = config.env
         controller = PolicyController(ue, uav, deterministic=True)
         label = {"checkpoint": str(args.checkpoint), "algo": config.algo.value}
     else:
-        env = EnvConfig()
-        scenario = env.params.scenario
-        if args.ues is not None:
-            scenario = dataclasses.replace(scenario, num_ues=args.ues)
-        if args.uavs is not None:
-            scenario = dataclasses.replace(scenario, num_uavs=args.uavs)
-        env = dataclasses.replace(env, params=dataclasses.replace(env.params, scenario=scenario))
+        env = configured(args, EnvConfig, EnvConfig(), root=CONFIG_ROOT)
         controller = controller_for(Baseline(args.policy), args.seed)
         label = {"policy": args.policy}
     if args.flight:
         env = env.with_flight(FlightMode(args.flight))
-    summary = evaluation_episode(env, controller, args.episodes, args.seed)
+    scenario = env.params.scenario
+    what = label.get("checkpoint") or f"the {label['policy']} policy"
+    print(
+        f"{PROG}: evaluating {what} on {args.episodes} episodes ({env.flight.value} flight, {scenario.num_ues} UEs, "
+        f"{scenario.num_uavs} UAVs, {scenario.num_slots} slots, seed {args.seed}); the figures go to stdout",
+        file=sys.stderr,
+        flush=True,
+    )
+    progress = Progress(
+        scenario.num_slots, unit="slots", desc="evaluate", enabled=not args.no_progress, log_every_s=args.log_every
+    )
+    with progress:
+        summary = evaluation_episode(env, controller, args.episodes, args.seed, progress)
     return {**label, "flight": env.flight.value, **summarise(summary)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        figures = evaluate(args)
-    except CheckpointError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        parser.error(str(exc))
+def _run(args: argparse.Namespace) -> int:
+    figures = evaluate(args)
     if args.json:
         print(json.dumps(figures))
     else:
@@ -84,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
             shown = f"{value:.4g}" if isinstance(value, float) else str(value)
             print(f"{key:<{width}}  {shown}" + (f"  ± {std:.3g}" if std is not None else ""))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(build_parser(), argv, _run)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ class MappoConfig:
     gamma: float = 0.98  # paper Sec. V
     gae_lambda: float = 0.95  # MAPPO reference
     # The UE group's own GAE lambda; None: gae_lambda. A UE's decision moves only its own slot's reward, so
-    # every later TD error in its advantage is noise to it; a small lambda leaves them out (README
+    # every later TD error in its advantage is noise to it; a small lambda leaves them out (docs/results.md
     # "Training results").
     ue_gae_lambda: float | None = None
     clip_ratio: float = 0.2  # MAPPO reference
@@ -45,7 +45,7 @@ class MappoConfig:
     gaussian_init_std: float = 0.3
     reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
     # The UE actor: the MLP (default, the paper's form: independent dimensions) or the per-UAV branches with
-    # rho drawn after the association (rl.networks.AutoregressiveUeActor; README "Training results").
+    # rho drawn after the association (rl.networks.AutoregressiveUeActor; docs/results.md).
     ue_actor: UeActorKind = UeActorKind.MLP
 
     @property

@@ -1,5 +1,5 @@
-"""Driving the batched core for one episode of B worlds: with the learning policies (and recording what
-PPO needs), or with any controller for evaluation.
+"""Driving the batched core for one training episode of B worlds with the learning policies, recording
+what PPO needs; and the policies as a controller, for evaluation through mec.episode.run_episode.
 
 The order is the paper's (Algorithm 1): the UE policy acts on the UEs' observations, then the UAV policy
 acts on the UAVs' observations, which show this slot's UE decisions. Each group's critic values the
@@ -10,22 +10,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 
+from mec.controllers import SlotView
 from mec.core import MecCore
 from mec.episode_stats import EpisodeSummary
 from rl.mappo import MappoGroup
-
-
-class Controller(Protocol):
-    """Anything that picks actions for both groups from the core's current slot."""
-
-    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray: ...
-
-    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray: ...
 
 
 @dataclass
@@ -61,29 +54,22 @@ class Rollout:
 
 
 class PolicyController:
-    """The two learning groups as a Controller (stochastic for training, mean actions for evaluation)."""
+    """The two learning groups as a mec.controllers.Controller (stochastic for training, mean actions for
+    evaluation): they act on their observations alone and leave the view unread."""
 
     def __init__(self, ue: MappoGroup, uav: MappoGroup, deterministic: bool) -> None:
         self.ue, self.uav, self.deterministic = ue, uav, deterministic
 
-    def ue_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        actions, _ = self.ue.act(torch.from_numpy(obs), self.deterministic)
+    def reset(self, view: SlotView) -> None:
+        pass
+
+    def ue_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
+        actions, _ = self.ue.act(torch.from_numpy(observations), self.deterministic)
         return actions.numpy()
 
-    def uav_actions(self, core: MecCore, obs: np.ndarray) -> np.ndarray:
-        actions, _ = self.uav.act(torch.from_numpy(obs), self.deterministic)
+    def uav_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
+        actions, _ = self.uav.act(torch.from_numpy(observations), self.deterministic)
         return actions.numpy()
-
-
-def run_episode(core: MecCore, controller: Controller, seed: int) -> EpisodeSummary:
-    """One episode of every world of the core under a controller; its per-world summary."""
-    core.reset(seed)
-    while True:
-        core.act_ues(controller.ue_actions(core, core.ue_observations()))
-        result = core.act_uavs(controller.uav_actions(core, core.uav_observations()))
-        if result.truncated:
-            assert result.episode is not None
-            return result.episode
 
 
 def collect_rollout(core: MecCore, ue: MappoGroup, uav: MappoGroup, seed: int, reward_clip: float) -> Rollout:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shlex
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,9 +20,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from mec.cli import Interrupted, interrupts_deferred
 from mec.config_io import to_jsonable, write_json_atomic
+from mec.controllers import Controller
 from mec.core import EnvConfig, MecCore
+from mec.episode import run_episode
 from mec.episode_stats import SUMMARY_KEYS, EpisodeSummary
+from mec.progress import Progress
 from mec.spaces import Layout
 from rl.checkpoint import (
     CheckpointError,
@@ -34,7 +39,8 @@ from rl.config import Device, TrainConfig
 from rl.gae import gae
 from rl.mappo import GroupBatch, MappoGroup, UpdateStats
 from rl.networks import AutoregressiveUeActor, UeActorKind
-from rl.rollout import Controller, GroupTrace, PolicyController, collect_rollout, run_episode
+from rl.rollout import GroupTrace, PolicyController, collect_rollout
+from rl.run_lock import RunLock
 from uavflight.atomic import write_bytes_atomic
 
 CHECKPOINT = "checkpoint.pt"
@@ -147,28 +153,53 @@ def _episode_rows(
 class Trainer:
     """One training run in one run folder (see the module docstring)."""
 
-    def __init__(self, config: TrainConfig, out_dir: Path, *, resume: bool = False, progress: bool = True) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        out_dir: Path,
+        *,
+        resume: bool = False,
+        progress: bool = True,
+        log_every_s: float | None = None,
+    ) -> None:
         self.config = config
         self.out_dir = Path(out_dir)
         self.progress = progress
+        self.log_every_s = log_every_s  # None: mec.progress's choice (a bar on a terminal)
+        self.lock = RunLock(self.out_dir)
+        self._evaluating = False
+        self.core: MecCore | None = None
         if config.device is Device.CUDA and not torch.cuda.is_available():
             raise ValueError("device = cuda: no CUDA device is available here (use --device cpu)")
-        self.device = torch.device(config.device.value)
-        torch.set_num_threads(config.rollout_threads)
-        self.core = MecCore(config.env, num_worlds=config.n_envs)
-        seed_everything(config.seed)
-        self.ue, self.uav = build_groups(config, self.core.layout)
-        self.history: list[dict[str, float]] = []
-        self.start_iteration = 0
-        self.best_reward = -float("inf")
-        checkpoint = self.out_dir / CHECKPOINT
-        if resume:
-            self._resume(checkpoint)
-        elif checkpoint.exists():
-            raise ValueError(
-                f"{self.out_dir} already holds a run ({CHECKPOINT}); "
-                "pass --resume to continue it or choose another --out"
-            )
+        # The folder is this process's before anything is built, read or written: a second run started into
+        # it at the same time is refused here (rl.run_lock), at once, and the checks below cannot race a write.
+        self.lock.acquire()
+        try:
+            self.device = torch.device(config.device.value)
+            torch.set_num_threads(config.rollout_threads)
+            self.core = MecCore(config.env, num_worlds=config.n_envs)
+            seed_everything(config.seed)
+            self.ue, self.uav = build_groups(config, self.core.layout)
+            self.history: list[dict[str, float]] = []
+            self.start_iteration = 0
+            self.best_reward = -float("inf")
+            checkpoint = self.out_dir / CHECKPOINT
+            if resume:
+                self._resume(checkpoint)
+            elif checkpoint.exists():
+                raise ValueError(
+                    f"{self.out_dir} already holds a run ({CHECKPOINT}); "
+                    "pass --resume to continue it or choose another --out"
+                )
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Release the run folder and close the environment (its flight workers); run() may not follow."""
+        self.lock.release()
+        if self.core is not None:
+            self.core.close()
 
     # -- checkpoints -----------------------------------------------------------------------------------
     def _payload(self, iteration: int) -> dict[str, Any]:
@@ -204,11 +235,26 @@ class Trainer:
     # -- the loop --------------------------------------------------------------------------------------
     def run(self, stop_after_iterations: int | None = None) -> TrainResult:
         """Train to the configured episode count (or stop early after some iterations, for tests)."""
+        self.lock.acquire()  # held already, unless an earlier run() of this trainer released it
+        try:
+            return self._run(stop_after_iterations)
+        except KeyboardInterrupt as exc:  # SIGINT or SIGTERM (mec.cli.Interrupted): say where, and how to go on
+            raise Interrupted.of(exc, self._where_stopped()) from None
+        finally:
+            self.lock.release()
+
+    def _run(self, stop_after_iterations: int | None) -> TrainResult:
         cfg = self.config
-        self.out_dir.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(self.out_dir / CONFIG, (cfg.to_json() + "\n").encode())
         writer = self._tensorboard()
-        bar = self._progress_bar()
+        progress = Progress(
+            cfg.episodes,
+            unit="episodes",
+            desc=f"train {cfg.algo.value}/{cfg.env.flight.value}",
+            enabled=self.progress,
+            log_every_s=self.log_every_s,
+            initial=self.start_iteration * cfg.n_envs,
+        )
         started = time.perf_counter()
         last = (
             cfg.iterations
@@ -218,21 +264,24 @@ class Trainer:
         try:
             for iteration in range(self.start_iteration, last):
                 rows = self._iteration(iteration)
-                self.history.extend(rows)
-                self._log(writer, bar, rows)
-                mean_reward = float(np.mean([r["ue_reward"] for r in rows]))
-                save_checkpoint(self.out_dir / CHECKPOINT, self._payload(iteration + 1))
-                if mean_reward > self.best_reward:
-                    self.best_reward = mean_reward
-                    save_checkpoint(self.out_dir / BEST_CHECKPOINT, self._payload(iteration + 1))
-                write_bytes_atomic(self.out_dir / METRICS, _metrics_csv(self.history))
+                # An interrupt waits for the iteration's files: the history, both checkpoints and metrics.csv
+                # then always describe the same episodes, and --resume continues from them exactly.
+                with interrupts_deferred():
+                    self.history.extend(rows)
+                    self._log(writer, progress, rows)
+                    mean_reward = float(np.mean([r["ue_reward"] for r in rows]))
+                    save_checkpoint(self.out_dir / CHECKPOINT, self._payload(iteration + 1))
+                    if mean_reward > self.best_reward:
+                        self.best_reward = mean_reward
+                        save_checkpoint(self.out_dir / BEST_CHECKPOINT, self._payload(iteration + 1))
+                    write_bytes_atomic(self.out_dir / METRICS, _metrics_csv(self.history))
         finally:
-            if bar is not None:
-                bar.close()
+            progress.close()
             if writer is not None:
                 writer.close()
         evaluation: dict[str, Any] = {}
         if last == cfg.iterations:
+            self._evaluating = True
             evaluation = self.evaluate()
             write_json_atomic(
                 self.out_dir / SUMMARY,
@@ -293,21 +342,25 @@ class Trainer:
         purge = self.start_iteration * self.config.n_envs * self.config.env.params.scenario.num_slots or None
         return SummaryWriter(str(self.out_dir / "tb"), purge_step=purge)
 
-    def _progress_bar(self) -> Any:
-        if not self.progress:
-            return None
-        from tqdm import tqdm
-
+    def _where_stopped(self) -> str:
+        """What an interrupt stopped and the command that goes on from there, in one line."""
         cfg = self.config
-        return tqdm(
-            total=cfg.episodes,
-            initial=self.start_iteration * cfg.n_envs,
-            unit="ep",
-            desc=f"{cfg.algo.value}/{cfg.env.flight.value}",
-            dynamic_ncols=True,
-        )
+        done = len(self.history)  # whole iterations only: the history grows with the checkpoint
+        out = shlex.quote(str(self.out_dir))
+        resume = f"python -m rl.train --out {out} --resume"
+        checkpoint = self.out_dir / CHECKPOINT
+        if self._evaluating:
+            return f"in the final evaluation ({checkpoint} holds all {done} episodes); finish it with: {resume}"
+        under_way = f"episodes {done + 1}-{min(done + cfg.n_envs, cfg.episodes)} of {cfg.episodes}"
+        if done == 0:
+            config = shlex.quote(str(self.out_dir / CONFIG))
+            return (
+                f"in {under_way}, before the first checkpoint (nothing to resume); start it again with: "
+                f"python -m rl.train --config {config} --out {out}"
+            )
+        return f"in {under_way} ({checkpoint} holds the {done} before them); resume with: {resume}"
 
-    def _log(self, writer: Any, bar: Any, rows: list[dict[str, float]]) -> None:
+    def _log(self, writer: Any, progress: Progress, rows: list[dict[str, float]]) -> None:
         mean = {k: float(np.mean([r[k] for r in rows])) for k in METRIC_COLUMNS if k not in ("world",)}
         step = int(rows[-1]["env_steps"])
         for key in SUMMARY_KEYS:
@@ -317,15 +370,14 @@ class Trainer:
             writer.add_scalar(f"losses/uav_{key}", mean[f"uav_{key}"], step)
         for key in ("sps", "env_share", "inference_share", "update_share"):
             writer.add_scalar(f"perf/{key}", mean[key], step)
-        if bar is not None:
-            bar.update(len(rows))
-            bar.set_postfix(
-                ue_r=f"{mean['ue_reward']:.3f}",
-                uav_r=f"{mean['uav_reward']:.3f}",
-                E_w=f"{mean['weighted_energy_j']:.0f}J",
-                met=f"{mean['deadline_met_wc']:.2f}",
-                sps=f"{mean['sps']:.0f}",
-            )
+        progress.update(
+            len(rows),
+            ue_r=f"{mean['ue_reward']:.3f}",
+            uav_r=f"{mean['uav_reward']:.3f}",
+            E_w=f"{mean['weighted_energy_j']:.0f}J",
+            met=f"{mean['deadline_met_wc']:.2f}",
+            sps=f"{mean['sps']:.0f}",
+        )
 
 
 def summarise(summary: EpisodeSummary) -> dict[str, Any]:
@@ -338,12 +390,16 @@ def summarise(summary: EpisodeSummary) -> dict[str, Any]:
     return out
 
 
-def evaluation_episode(env: EnvConfig, controller: Controller, worlds: int, seed: int) -> EpisodeSummary:
+def evaluation_episode(
+    env: EnvConfig, controller: Controller, worlds: int, seed: int, progress: Progress | None = None
+) -> EpisodeSummary:
     """One batched episode of `worlds` worlds on the evaluation stream of `seed` (the same worlds for every
-    controller given the seed), with the core closed afterwards, workers and all."""
+    controller given the seed), with the core closed afterwards, workers and all; progress, if given, counts
+    its slots."""
     core = MecCore(env, num_worlds=worlds)
+    on_slot = None if progress is None else lambda slot: progress.update(1)
     try:
-        return run_episode(core, controller, derived_seed(seed, EVAL_STREAM))
+        return run_episode(core, controller, derived_seed(seed, EVAL_STREAM), on_slot=on_slot)
     finally:
         core.close()
 

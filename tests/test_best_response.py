@@ -1,5 +1,5 @@
 """mec.best_response: the brute-force best responses, against a closed form, an independent search and
-mec.inspect's world; the CLI through subprocess."""
+mec.inspect's world; the CLI in-process (main(argv)) and once through subprocess."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mec import best_response
 from mec.best_response import (
     ROWS,
     BestResponseConfig,
@@ -66,7 +67,7 @@ def _slot(params: SystemParams, seed: int) -> tuple[SlotProblem, SlotDecisions]:
 
 
 def _hand_reward(slot: SlotProblem, rho: float) -> float:
-    """MODEL.md's UE reward for K = M = 1 worked out by hand: no interference, so the MMSE beamformer is
+    """docs/model.md's UE reward for K = M = 1 worked out by hand: no interference, so the MMSE beamformer is
     h_hat / ||h_hat||, the worst-case SINR p (||h_hat|| - eps)^2 / sigma^2 and the realised one
     p |w^H h|^2 / sigma^2; DVFS on the worst-case cycles; the UAV's whole CPU for the one UE."""
     p = slot.params
@@ -208,24 +209,33 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_cli_json_and_table() -> None:
+def test_cli_json_and_table(run_main) -> None:
     args = ("--seed", "1", "--ues", "3", "--uavs", "2", "--slots", "2", "--objective", "team", "--penalty", "ceiling")
     args = (*args, "--placement", "centroids")
-    done = _cli(*args, "--json")
+    done = run_main(best_response.main, *args, "--json")
     assert done.returncode == 0, done.stderr
     figures = json.loads(done.stdout)
     assert set(figures) == set(ROWS)
     for row in ROWS:
         assert 0.0 <= figures[row]["deadline_met_wc"] <= 1.0
         assert figures[row]["ue_reward"] < 0.0
-    table = _cli(*args)
+    table = run_main(best_response.main, *args)
     assert table.returncode == 0, table.stderr
     assert "objective team, penalty ceiling, UAVs at centroids" in table.stdout
     assert all(row in table.stdout for row in ROWS)
 
 
 @pytest.mark.parametrize(("flag", "value"), [("--slots", "0"), ("--seed", "-1"), ("--ues", "0")])
-def test_cli_refuses_bad_numbers(flag: str, value: str) -> None:
-    done = _cli(flag, value)
+def test_cli_refuses_bad_numbers(flag: str, value: str, run_main) -> None:
+    done = run_main(best_response.main, flag, value)
     assert done.returncode == 2
     assert flag in done.stderr
+
+
+@pytest.mark.slow
+def test_python_m_mec_best_response_prints_what_main_prints(run_main) -> None:
+    args = ("--seed", "1", "--ues", "3", "--uavs", "2", "--slots", "2", "--json")
+    done = _cli(*args)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == run_main(best_response.main, *args).stdout
+    assert _cli("--slots", "0").returncode == 2

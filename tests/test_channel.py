@@ -345,40 +345,23 @@ def test_associated_versions_equal_the_full_ones() -> None:
     np.testing.assert_allclose(associated_sinr(w_own, state.h_true, assoc, tx, params), real, rtol=1e-10)
 
 
-def _batched_paths(threshold: int, fn, *args):
-    """fn(*args) with mec.channel.BATCHED_MIN_WORLDS set to threshold (1: the batched paths at any B)."""
-    saved = mec.channel.BATCHED_MIN_WORLDS
-    try:
-        mec.channel.BATCHED_MIN_WORLDS = threshold
-        return fn(*args)
-    finally:
-        mec.channel.BATCHED_MIN_WORLDS = saved
-
-
-@given(st.integers(0, 10_000), st.integers(1, 4), st.integers(1, 8), st.integers(1, 4))
-def test_the_batched_paths_give_the_small_batch_numbers_to_rounding(seed: int, b: int, k: int, m: int) -> None:
-    # The Cholesky solve of the associated columns against beamformers()' inversion of R for every
-    # column: two roundings of one beamformer, which differ by up to 8.5e-12 over 1,500 random small
-    # worlds (few transmitters leave R ill-conditioned). The CSI radius by square roots and the realised
-    # SINR from squared magnitudes against exp(log) and np.abs.
-    params, ue, uav, state, tx = _world(seed, b=b, k=k, m=m)
-    assoc = np.random.default_rng(seed).integers(0, m, size=(b, k))
-    w = beamformers(state.h_hat, tx, params)
-    b_idx, k_idx = np.indices(assoc.shape)
-    solved = _batched_paths(1, associated_beamformers, state.h_hat, tx, assoc, params)
-    np.testing.assert_allclose(solved, w[b_idx, k_idx, assoc], rtol=0, atol=1e-10)
+@given(st.integers(0, 10_000), st.integers(1, 4), st.integers(1, 8), st.integers(1, 4), st.sampled_from([2, 3, 4]))
+def test_the_csi_error_radius_is_the_root_of_the_uniform(seed: int, b: int, k: int, m: int, ax: int) -> None:
+    # The radius eps (1 - U)^(1 / (2A)) by repeated square roots (2A a power of two) or exp(log(.) / (2A)),
+    # against numpy's general power: the same to rounding, at every batch size.
+    params = _params(k, m, antennas_x=ax, antennas_y=2)
+    a = params.channel.num_antennas
     draws = draw_channel_randoms(np.random.default_rng(seed), (b, k, m), params)
-    small, batched = (
-        _batched_paths(t, channel_state_from_draws, params, ue, uav, uav + 3.0, draws) for t in (10**9, 1)
-    )
-    np.testing.assert_allclose(batched.h_true, small.h_true, rtol=1e-13)
-    pairs = [_batched_paths(t, associated_sinr_pair, small, tx, assoc, params) for t in (10**9, 1)]
-    np.testing.assert_allclose(pairs[1][0], pairs[0][0], rtol=1e-8)
-    np.testing.assert_allclose(pairs[1][1], pairs[0][1], rtol=1e-8)
+    eps = np.random.default_rng(seed + 1).uniform(0.1, 2.0, size=(b, k, m))
+    dh = mec.channel._csi_error_from_draws(eps, draws.error_normals, draws.error_uniforms)
+    radius = eps * np.power(1.0 - draws.error_uniforms, 1.0 / (2 * a))
+    np.testing.assert_allclose(link_norms(dh), radius, rtol=1e-14)
+    direction = draws.error_normals[..., 0] + 1j * draws.error_normals[..., 1]
+    np.testing.assert_allclose(dh * link_norms(direction)[..., None], direction * radius[..., None], rtol=1e-13)
 
 
-def test_many_worlds_take_the_solve_and_match_the_full_versions() -> None:
-    b = mec.channel.BATCHED_MIN_WORLDS
+def test_many_worlds_match_the_full_versions() -> None:
+    b = 24
     params, _, _, state, tx = _world(5, b=b, k=7, m=3)
     assoc = np.random.default_rng(5).integers(0, 3, size=(b, 7))
     w = beamformers(state.h_hat, tx, params)

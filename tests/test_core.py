@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from mec.core import EnvConfig, MecCore, NonFiniteActionError
+from mec.episode import run_episode
 from mec.params import ScenarioParams, SystemParams
 from rl.baselines import HeuristicController
-from rl.rollout import run_episode
 from uavflight.energy import propulsion_power_w
-from uavflight.estimation import EstimatorParams, PositionFixNoise
-from uavflight.fleet import FleetConfig, FlightMode
+from uavflight.fleet.config import FleetConfig, FlightMode
+from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.sensors import PositionFixNoise
 
 PARAMS = SystemParams(scenario=ScenarioParams(num_ues=6, num_uavs=3, num_slots=10))
 
@@ -152,8 +153,8 @@ def test_ruckig_mode_knows_the_filtered_positions_and_reports_csi_error():
 
 
 def test_a_poor_position_estimate_breaks_the_robust_bound():
-    noisy = EstimatorParams(noise=PositionFixNoise(horizontal_sigma_m=40.0, vertical_sigma_m=0.5))
-    core = core_of(b=1, flight=FlightMode.RUCKIG, estimator=noisy)
+    noisy = MultirotorParams(gnss=PositionFixNoise(horizontal_sigma_m=40.0, vertical_sigma_m=0.5))
+    core = core_of(b=1, flight=FlightMode.RUCKIG, vehicle=noisy)
     summary = run_episode(core, HeuristicController(), seed=1)
     quiet = run_episode(core_of(b=1, flight=FlightMode.RUCKIG), HeuristicController(), seed=1)
     assert summary.csi_error_exceeded[0] > quiet.csi_error_exceeded[0]

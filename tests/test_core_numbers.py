@@ -1,12 +1,14 @@
-"""The batched core's numbers, pinned: the fast core computes what the straightforward one did.
+"""The batched core's numbers, pinned: a change that moves any of them is seen.
 
-The pinned figures were recorded with mec as of commit 8a8ec0b (before the core was made fast: no
-worker thread, every array built the plain way) on the uavflight of that time. The episodes keep the
-UAVs well inside the region (accelerations of at most ~0.5 m/s^2), so a geofence never acts on them.
-On the recording machine the fast core reproduces them bit for bit; the tolerance (1e-12 relative)
-only leaves room for another CPU's SIMD rounding. A change of the model or of uavflight's ideal
-kinematics or power model changes them; re-record them then with the old mec (``git show
-8a8ec0b:mec/<file>`` into a scratch package first on PYTHONPATH) and the loop of ``_run`` below.
+The figures were first recorded with mec as of commit 8a8ec0b (before the core was made fast: no
+worker thread, every array built the plain way), and the fast core reproduced them bit for bit. Issue
+14 (item 5) moved every seeded number once, on purpose: each world draws from its own streams
+(mec.streams, uavflight.streams) and the channel has one numeric path for every batch size; the
+figures below were re-recorded then, with this core and the loop of ``_run`` below, and are what it
+must keep giving. The episodes keep the UAVs well inside the region (accelerations of at most ~0.5
+m/s^2), so a geofence never acts on them. The tolerance (1e-12 relative) only leaves room for another
+CPU's SIMD rounding. A change of the model or of uavflight's ideal kinematics or power model changes
+them; re-record them then, saying why.
 
 Also here: the worker thread changes no number (the same episode with and without it), a reset
 while it works ahead, and observations handed out as fresh arrays.
@@ -26,66 +28,66 @@ from mec.params import ScenarioParams, SystemParams
 from mec.scenario import draw_positions
 from mec.tasks import draw_tasks
 
-# Recorded before the core's speed-up (which changed no number); re-pinned once since, for the deliberate
-# change of the kappa_1, kappa_2 fill-ins from 1 to 0.5, which halved exactly the two UAV reward figures.
+# Re-recorded for issue 14 item 5 (per-world streams, one channel path); before that recorded with the
+# straightforward core of 8a8ec0b and re-pinned once, for the kappa_1, kappa_2 fill-ins from 1 to 0.5.
 PINNED = {
     # B = 2 worlds, seed 0, 12 slots
     (2, 0, 12): {
-        "weighted_energy_j": 249.30118495499386,
-        "ue_energy_j": 165.25970130531488,
-        "uav_energy_j": 8404.148364967896,
-        "energy_ue_local_j": 52.283715080699366,
-        "energy_ue_offload_j": 112.9759862246155,
-        "energy_uav_compute_j": 159.41429033564634,
+        "weighted_energy_j": 249.68211958789698,
+        "ue_energy_j": 165.8143812556561,
+        "uav_energy_j": 8386.773833224086,
+        "energy_ue_local_j": 53.43048018380273,
+        "energy_ue_offload_j": 112.38390107185333,
+        "energy_uav_compute_j": 142.03975859183703,
         "energy_uav_fly_j": 8244.73407463225,
-        "deadline_met_wc": 0.004166666666666667,
-        "deadline_met_real": 0.010416666666666668,
+        "deadline_met_wc": 0.0020833333333333333,
+        "deadline_met_real": 0.004166666666666667,
         "collisions": 0.0,
         "region_exits": 0.0,
         "fence_interventions": 0.0,
-        "ue_reward": -3.9952791166385975,
-        "uav_reward": -3.2288828325418164,
+        "ue_reward": -4.016356679733901,
+        "uav_reward": -3.255183756033202,
         "csi_error_exceeded": 0.0,
         "tracking_error_max_m": 0.0,
         "actions_clipped": 235.5,
         "slots": 12,
-        "info.ue_rate_wc_bps": 1617875661.1576037,
-        "info.ue_rate_real_bps": 2592216562.1428185,
-        "info.ue_csi_rel_error": 21.31547315040011,
-        "info.uav_reward": -387.46593990501805,
-        "ue_obs": 4811.162813523784,
-        "state": 2187.242069020933,
-        "uav_obs": 2943.3929497544377,
-        "state2": 2247.3641746733992,
+        "info.ue_rate_wc_bps": 1242420646.7114344,
+        "info.ue_rate_real_bps": 2049321475.5092247,
+        "info.ue_csi_rel_error": 21.3608297891004,
+        "info.uav_reward": -390.6220507239842,
+        "ue_obs": 4433.952063698322,
+        "state": 2144.086050718157,
+        "uav_obs": 2829.909619552149,
+        "state2": 2204.2081563706233,
     },
     # B = 24 worlds (enough for the worker thread), seed 0, 6 slots
     (24, 0, 6): {
-        "weighted_energy_j": 122.75927047935154,
-        "ue_energy_j": 80.69220695779302,
-        "uav_energy_j": 4206.706352155852,
-        "energy_ue_local_j": 27.471214621604574,
-        "energy_ue_offload_j": 53.22099233618845,
-        "energy_uav_compute_j": 72.35461552476896,
+        "weighted_energy_j": 122.33896682536944,
+        "ue_energy_j": 80.27270156406534,
+        "uav_energy_j": 4206.626526130411,
+        "energy_ue_local_j": 27.574503379478333,
+        "energy_ue_offload_j": 52.69819818458702,
+        "energy_uav_compute_j": 72.2747894993267,
         "energy_uav_fly_j": 4134.351736631083,
-        "deadline_met_wc": 0.0034722222222222225,
-        "deadline_met_real": 0.005555555555555556,
+        "deadline_met_wc": 0.003472222222222222,
+        "deadline_met_real": 0.005555555555555557,
         "collisions": 0.0,
         "region_exits": 0.0,
         "fence_interventions": 0.0,
-        "ue_reward": -3.96879892363823,
-        "uav_reward": -3.156635934409859,
+        "ue_reward": -3.9643674752518088,
+        "uav_reward": -3.14925203538699,
         "csi_error_exceeded": 0.0,
         "tracking_error_max_m": 0.0,
         "actions_clipped": 126.91666666666667,
         "slots": 6,
-        "info.ue_rate_wc_bps": 9308564182.804506,
-        "info.ue_rate_real_bps": 14886282353.750515,
-        "info.ue_csi_rel_error": 128.3946493657257,
-        "info.uav_reward": -2272.7778727750983,
-        "ue_obs": 24764.785908384016,
-        "state": 12446.168932731205,
-        "uav_obs": 16503.328275219712,
-        "state2": 13126.58609120635,
+        "info.ue_rate_wc_bps": 9428937315.520882,
+        "info.ue_rate_real_bps": 15118827493.651798,
+        "info.ue_csi_rel_error": 127.93396830177721,
+        "info.uav_reward": -2267.461465478633,
+        "ue_obs": 25214.8208812878,
+        "state": 12397.434906243463,
+        "uav_obs": 16559.59824860387,
+        "state2": 13077.852064718609,
     },
 }
 

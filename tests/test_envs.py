@@ -12,7 +12,7 @@ from mec.core import EnvConfig, MecCore
 from mec.env_aec import MecAECEnv, env
 from mec.env_parallel import MecParallelEnv, parallel_env
 from mec.params import ScenarioParams, SystemParams
-from uavflight.fleet import FleetConfig, FlightMode
+from uavflight.fleet.config import FleetConfig, FlightMode
 
 SMALL = SystemParams(scenario=ScenarioParams(num_ues=4, num_uavs=2, num_slots=12))
 

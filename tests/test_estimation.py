@@ -10,16 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import solve_discrete_are
 
-from uavflight.estimation import (
+from uavflight.ground.estimator import (
     POSITION_INDEX,
     VELOCITY_INDEX,
     EstimatorBackend,
     EstimatorParams,
     PositionEstimator,
-    PositionFixNoise,
-    draw_position_fix_noise,
     transition_and_noise,
 )
+from uavflight.vehicle.sensors import PositionFixNoise, draw_position_fix_noise
 
 FIX_DT_S = 0.1
 BOTH = (EstimatorBackend.BATCHED, EstimatorBackend.FILTERPY)
@@ -66,7 +65,7 @@ def test_converges_to_the_truth_with_noisy_fixes(backend) -> None:
             stated.append(estimator.pos_sigma_m)
     pos_rms = np.sqrt(np.mean(np.square(pos_err), axis=(0, 1)))
     vel_rms = np.sqrt(np.mean(np.square(vel_err), axis=(0, 1)))
-    sigma = params.noise.sigma_ned_m
+    sigma = estimator.fix_noise.sigma_ned_m
     assert np.all(pos_rms < 0.5 * sigma)  # measured about 0.35 sigma
     assert np.all(vel_rms[:2] < 0.6) and vel_rms[2] < 0.2  # m/s; measured 0.43 and 0.11
     assert np.all(np.abs(np.mean(vel_err, axis=(0, 1))) < 0.2)
@@ -115,7 +114,7 @@ def test_steady_state_covariance_is_the_riccati_solution() -> None:
         estimator.update(k * FIX_DT_S, np.ones(2, dtype=bool), np.zeros((2, 3)))
     f, q = transition_and_noise(FIX_DT_S, params.accel_sigma_horizontal_mps2, params.accel_sigma_vertical_mps2)
     h = np.array([[1.0, 0.0]])
-    for axis, sigma in enumerate(params.noise.sigma_ned_m):
+    for axis, sigma in enumerate(estimator.fix_noise.sigma_ned_m):
         block = slice(2 * axis, 2 * axis + 2)
         r = np.array([[sigma**2]])
         predicted = solve_discrete_are(f[block, block].T, h.T, q[block, block], r)
@@ -206,7 +205,7 @@ def test_bad_inputs_raise() -> None:
         (lambda: EstimatorParams(accel_sigma_horizontal_mps2=0.0), "accel_sigma_horizontal_mps2"),
         (lambda: EstimatorParams(initial_pos_sigma_m=float("nan")), "initial_pos_sigma_m"),
         (lambda: EstimatorParams(backend="batched"), "backend"),
-        (lambda: EstimatorParams(noise=2.0), "noise"),
+        (lambda: PositionEstimator(2, EstimatorParams(), fix_noise=2.0), "fix_noise"),
     ],
 )
 def test_bad_parameters_raise_naming_the_field(factory, field) -> None:
@@ -215,7 +214,8 @@ def test_bad_parameters_raise_naming_the_field(factory, field) -> None:
 
 
 def test_default_noise_is_one_place() -> None:
-    """The filter's measurement noise is the noise the telemetry helper draws."""
-    params = EstimatorParams()
-    assert params.noise == PositionFixNoise()
-    assert params.noise.horizontal_sigma_m == pytest.approx(2.5 / math.sqrt(2.0 * math.log(2.0)))
+    """The filter's measurement noise is the vehicle's GNSS noise, the one the telemetry draws."""
+    from uavflight.vehicle.params import MultirotorParams
+
+    assert PositionEstimator(1).fix_noise == PositionFixNoise() == MultirotorParams().gnss
+    assert MultirotorParams().gnss.horizontal_sigma_m == pytest.approx(2.5 / math.sqrt(2.0 * math.log(2.0)))

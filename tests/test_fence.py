@@ -5,9 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavflight.fence import FenceMode, FenceParams, fence_command, fence_ideal, intended_position
-from uavflight.fleet import Fleet, FleetConfig, FlightMode
-from uavflight.limits import KinematicLimits
+from uavflight.fleet.config import FleetConfig, FlightMode
+from uavflight.fleet.fleet import Fleet
+from uavflight.guidance.fence import FenceMode, FenceParams, fence_command, fence_ideal, intended_position
+from uavflight.guidance.limits import KinematicLimits
 
 LIMITS = KinematicLimits()
 
@@ -96,6 +97,7 @@ def test_without_the_fence_the_uav_leaves():
     assert flight.pos_xyz_m[0, 0, 0] > 1000.0 and not flight.fenced.any()
 
 
+@pytest.mark.slow  # 25 RUCKIG episodes of 25 slots
 @settings(max_examples=25, deadline=None)
 @given(
     start=st.tuples(st.floats(20.0, 980.0), st.floats(20.0, 980.0)),

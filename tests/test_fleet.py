@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from uavflight.energy import propulsion_power_w
-from uavflight.fleet import Fleet, FleetConfig, FlightMode
-from uavflight.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, validate_trajectory
+from uavflight.fleet.config import FleetConfig, FlightMode
+from uavflight.fleet.fleet import Fleet
+from uavflight.guidance.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, validate_trajectory
 
 LIMITS = KinematicLimits()
 

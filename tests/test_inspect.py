@@ -1,4 +1,5 @@
-"""python -m mec.inspect (the CLI, through subprocess), and what it runs: the scenario and the heuristic."""
+"""python -m mec.inspect (the CLI: its main(argv) in-process, and once through subprocess), and what it runs:
+the scenario and the heuristic."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from mec import inspect
 from mec.channel import draw_channel_state
 from mec.computing import uav_frequencies_hz
 from mec.heuristic import heuristic_decisions, nearest_uav
@@ -45,8 +47,8 @@ def _small(k: int = 5, m: int = 2, slots: int = 200) -> SystemParams:
     )
 
 
-def test_cli_json_figures() -> None:
-    done = _cli("--json", "--seed", "1", "--ues", "5", "--uavs", "2")
+def test_cli_json_figures(run_main) -> None:
+    done = run_main(inspect.main, "--json", "--seed", "1", "--ues", "5", "--uavs", "2")
     assert done.returncode == 0, done.stderr
     figures = json.loads(done.stdout)
     assert set(figures) == KEYS | {"energy_j"}
@@ -66,19 +68,28 @@ def test_cli_json_figures() -> None:
     assert figures == json.loads(json.dumps(run_inspection(_small(), 1)))
 
 
-def test_same_seed_same_output_other_seed_other_output() -> None:
-    first = _cli("--json", "--seed", "3", "--ues", "4", "--uavs", "2", "--slots", "20")
-    second = _cli("--json", "--seed", "3", "--ues", "4", "--uavs", "2", "--slots", "20")
-    other = _cli("--json", "--seed", "4", "--ues", "4", "--uavs", "2", "--slots", "20")
+def test_same_seed_same_output_other_seed_other_output(run_main) -> None:
+    first = run_main(inspect.main, "--json", "--seed", "3", "--ues", "4", "--uavs", "2", "--slots", "20")
+    second = run_main(inspect.main, "--json", "--seed", "3", "--ues", "4", "--uavs", "2", "--slots", "20")
+    other = run_main(inspect.main, "--json", "--seed", "4", "--ues", "4", "--uavs", "2", "--slots", "20")
     assert first.returncode == second.returncode == other.returncode == 0
     assert first.stdout == second.stdout
     assert first.stdout != other.stdout
 
 
-def test_cli_table() -> None:
-    done = _cli("--seed", "2", "--ues", "3", "--uavs", "1", "--slots", "5")
+def test_cli_table(run_main) -> None:
+    done = run_main(inspect.main, "--seed", "2", "--ues", "3", "--uavs", "1", "--slots", "5")
     assert done.returncode == 0, done.stderr
     assert "SINR worst case (dB)" in done.stdout and "deadline met, realised" in done.stdout
+
+
+@pytest.mark.slow
+def test_python_m_mec_inspect_prints_what_main_prints(run_main) -> None:
+    args = ("--json", "--seed", "3", "--ues", "4", "--uavs", "2", "--slots", "20")
+    done = _cli(*args)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == run_main(inspect.main, *args).stdout
+    assert _cli("--ues", "0").returncode == 2
 
 
 @pytest.mark.parametrize(
@@ -92,8 +103,8 @@ def test_cli_table() -> None:
         (("--uavs", "2000"), "num_uavs"),  # 2000 UAVs 50 m apart do not fit in 1 km^2
     ],
 )
-def test_bad_arguments_exit_2_naming_them(args: tuple[str, ...], named: str) -> None:
-    done = _cli("--json", *args)
+def test_bad_arguments_exit_2_naming_them(args: tuple[str, ...], named: str, run_main) -> None:
+    done = run_main(inspect.main, "--json", *args)
     assert done.returncode == 2
     assert named in done.stderr
 

@@ -1,4 +1,4 @@
-"""The trajectory validator (uavflight.limits) against hand-built trajectories with known answers."""
+"""The trajectory validator (uavflight.guidance.limits) against hand-built trajectories with known answers."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from uavflight.limits import (
+from uavflight.guidance.limits import (
     FLOWN_CHECKS,
     REFERENCE_CHECKS,
     KinematicLimits,

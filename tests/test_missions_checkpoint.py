@@ -5,31 +5,11 @@ import json
 import pytest
 
 from missions import export, validate
-from rl import train
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    argv = [
-        "--episodes",
-        "2",
-        "--n-envs",
-        "1",
-        "--episode-length",
-        "10",
-        "--ues",
-        "4",
-        "--uavs",
-        "2",
-        "--out",
-        str(out),
-        "--no-progress",
-        "--eval-episodes",
-        "1",
-    ]
-    assert train.main(argv) == 0
-    return out / "checkpoint.pt"
+@pytest.fixture
+def checkpoint(tiny_run):
+    return tiny_run / "checkpoint.pt"  # conftest's: 4 UEs, 2 UAVs, trained on IDEAL flight
 
 
 def test_export_then_validate_is_ok_for_a_trained_checkpoint(checkpoint, tmp_path, capsys):

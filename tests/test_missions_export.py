@@ -16,10 +16,10 @@ from pymavlink import mavwp
 from missions import export, validate
 from missions.export import ExportConfig, export_mission
 from missions.policies import ExportPolicy
-from uavflight import mavlink as mav
-from uavflight.fleet import DEFAULT_START_TIME_US, FlightMode
+from uavflight.fleet.config import DEFAULT_START_TIME_US, FlightMode
 from uavflight.frames import GeoHome, ned_to_geodetic
-from uavflight.tlog import read_tlog
+from uavflight.mavlink.messages import mavlink2
+from uavflight.mavlink.tlog import read_tlog
 
 K, M, N = 4, 2, 6
 TELEMETRY = {
@@ -154,7 +154,7 @@ def test_each_wpl_loads_in_mavwp_and_starts_where_the_setpoints_start(exported):
 
 def edited(src, dst, pick, change):
     """Rewrite a tlog with one frame re-encoded after change(msg): same source, sequence and timestamp."""
-    packer = mav.mavlink2.MAVLink(None)
+    packer = mavlink2.MAVLink(None)
     out, hit = bytearray(), None
     for t, m in read_tlog(src):
         frame = bytes(m.get_msgbuf())
@@ -212,8 +212,13 @@ def test_a_failure_after_the_tlog_is_written_removes_it(tmp_path, monkeypatch):
 
 
 def test_ideal_flight_is_a_synthesised_stream_that_shows_the_papers_jerk(tmp_path, capsys):
-    result = export_mission(small(tmp_path, flight=FlightMode.IDEAL))
+    # The paper's kinematics break j_max by construction: the export validates it, and keeps it only when asked.
+    with pytest.raises(export.MissionFailsValidation, match="fails validation"):
+        export_mission(small(tmp_path, flight=FlightMode.IDEAL))
+    assert not any(tmp_path.iterdir())
+    result = export_mission(small(tmp_path, flight=FlightMode.IDEAL, allow_violations=True))
     s = result.summary
+    assert not s["validation"]["ok"] and {v["quantity"] for v in s["validation"]["violations"]} == {"jerk"}
     assert s["stream"]["kind"] == "synthesised" and "no MAVLink chain" in s["stream"]["description"]
     assert s["link_counts"] is None
     assert set(s["messages"]["by_type"]) == TELEMETRY | {"NAMED_VALUE_FLOAT", "SET_POSITION_TARGET_LOCAL_NED"}
@@ -227,7 +232,7 @@ def test_ideal_flight_is_a_synthesised_stream_that_shows_the_papers_jerk(tmp_pat
 
 
 def test_ideal_stream_follows_the_exact_motion(tmp_path):
-    result = export_mission(small(tmp_path, flight=FlightMode.IDEAL))
+    result = export_mission(small(tmp_path, flight=FlightMode.IDEAL, allow_violations=True))
     records = read_tlog(result.tlog)
     fixes = [(t, m) for t, m in records if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1]
     setpoints = {t: m for t, m in records if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 1}
@@ -286,9 +291,8 @@ def test_the_command_line(tmp_path, capsys):
         (["--policy", "hover", "--flight", "fast", "--out", str(out)], "invalid choice"),
         (["--policy", "hover"], "--out"),
     ):
-        with pytest.raises(SystemExit) as exc:
-            export.main(argv)
-        assert exc.value.code == 2 and match in capsys.readouterr().err
+        assert export.main(argv) == 2
+        assert match in capsys.readouterr().err
 
 
 def test_bad_inputs_exit_2_and_write_nothing(tmp_path, capsys):
@@ -305,3 +309,63 @@ def test_bad_inputs_exit_2_and_write_nothing(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["key.txt"]
     with pytest.raises(ValueError, match="exactly when policy"):
         ExportConfig(out=tmp_path / "c.tlog", policy=ExportPolicy.CHECKPOINT)
+
+
+@pytest.mark.slow
+def test_python_m_export_validate_and_replay_a_mission(tmp_path):
+    # The three mission CLIs as the README runs them, each in an interpreter of its own (main is tested above).
+    def run(module, *args):
+        return subprocess.run(
+            [sys.executable, "-m", module, *map(str, args)], capture_output=True, text=True, timeout=120, check=False
+        )
+
+    out = tmp_path / "m.tlog"
+    done = run("missions.export", "--policy", "hover", "--ues", "2", "--uavs", "2", "--slots", "2", "--out", out)
+    assert done.returncode == 0, done.stderr
+    done = run("missions.validate", out)
+    assert done.returncode == 0 and "ok:" in done.stdout, done.stdout + done.stderr
+    done = run("missions.replay", out, "--to", "udpout:127.0.0.1:9", "--speed", "1000")
+    assert done.returncode == 0, done.stderr
+    total = json.loads(out.with_suffix(".json").read_text())["messages"]["total"]
+    assert f"sent {total} of {total} frames" in done.stdout
+    assert run("missions.validate", tmp_path / "none.tlog").returncode == 2
+
+
+SMALL_CLI = ["--ues", "2", "--uavs", "2", "--slots", "3", "--no-progress"]
+
+
+def test_existing_output_is_refused_without_force_and_what_is_written_is_validated(tmp_path, run_main):
+    out = tmp_path / "m.tlog"
+    first = run_main(export.main, "--policy", "hover", *SMALL_CLI, "--out", out, "--plan-dir", tmp_path / "p")
+    assert first.returncode == 0, first.stderr
+    assert "validated (missions.validate's checks: " in first.stdout and first.stdout.splitlines()[-2].endswith("ok")
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["validation"]["ok"] and summary["validation"]["violations"] == []
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    again = run_main(export.main, "--policy", "random", *SMALL_CLI, "--out", out, "--plan-dir", tmp_path / "p")
+    assert again.returncode == 2
+    assert again.stderr.startswith(f"python -m missions.export: error: {out}, {out.with_suffix('.json')}, ")
+    assert again.stderr.endswith("already exist: pass --force to replace them, or choose another --out\n")
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+    forced = run_main(export.main, "--policy", "hover", *SMALL_CLI, "--seed", "3", "--out", out, "--force")
+    assert forced.returncode == 0, forced.stderr
+    assert json.loads(out.with_suffix(".json").read_text())["seed"] == 3
+
+
+def test_a_mission_that_fails_validation_exits_3_listing_it_and_is_kept_only_when_asked(tmp_path, run_main):
+    # The paper's kinematics (IDEAL) under random commands jump in acceleration at every slot boundary.
+    out = tmp_path / "m.tlog"
+    argv = ["--policy", "random", "--flight", "ideal", *SMALL_CLI, "--out", out]
+    done = run_main(export.main, *argv)
+    assert done.returncode == export.EXIT_VIOLATIONS == 3
+    assert f"{out}: the mission fails validation with " in done.stderr and "nothing was written" in done.stderr
+    assert "UAV 1: jerk " in done.stderr and "> limit 5\n" in done.stderr  # j_max = 5 m/s^3
+    assert not any(tmp_path.iterdir())
+    kept = run_main(export.main, *argv, "--allow-violations")
+    assert kept.returncode == 3
+    assert "violation(s), kept (--allow-violations)" in kept.stdout and "UAV 1: jerk " in kept.stderr
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert not summary["validation"]["ok"]
+    assert {v["quantity"] for v in summary["validation"]["violations"]} == {"jerk"}
+    # missions.validate says the same of the kept file
+    assert run_main(validate.main, out).returncode == validate.EXIT_VIOLATIONS

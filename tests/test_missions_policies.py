@@ -7,18 +7,18 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mec import spaces
+from mec.action_codec import ActionCodec
 from mec.core import EnvConfig, MecCore
+from mec.episode import run_episode
 from mec.heuristic import served_centroids
 from mec.params import ScenarioParams, SystemParams
 from missions.policies import (
     CentroidHeuristicController,
     CentroidPilotParams,
-    accel_to_uav_action,
     centroid_accel_mps2,
 )
 from rl.baselines import HeuristicController
-from uavflight.fleet import FleetConfig, FlightMode
+from uavflight.fleet.config import FleetConfig, FlightMode
 
 A_MAX, D_MIN = 5.0, 50.0
 PILOT = CentroidPilotParams()
@@ -105,22 +105,6 @@ def test_property_commands_are_finite_and_within_a_max(rows, idle):
     assert np.all(np.linalg.norm(a, axis=-1) <= A_MAX * (1 + 1e-12))
 
 
-@given(st.floats(0.0, A_MAX), st.floats(0.0, 2 * np.pi, exclude_max=True))
-def test_property_action_maps_back_onto_the_acceleration(magnitude, heading):
-    a = np.array([[[magnitude * np.cos(heading), magnitude * np.sin(heading)]]])
-    act = accel_to_uav_action(a, A_MAX)
-    assert np.all((act >= 0.0) & (act <= 1.0))
-    params = SystemParams()
-    full = np.concatenate((act, np.ones((1, 1, 1 + params.num_ues))), axis=-1)
-    back, _, _ = spaces.uav_actions_to_commands(params, full)
-    assert np.allclose(back, a, atol=1e-9)
-
-
-def test_accel_above_a_max_is_refused():
-    with pytest.raises(ValueError, match="a_max"):
-        accel_to_uav_action(np.array([[[6.0, 0.0]]]), A_MAX)
-
-
 def test_pilot_params_are_validated():
     with pytest.raises(ValueError, match="cruise_speed_mps"):
         CentroidPilotParams(cruise_speed_mps=0.0)
@@ -133,18 +117,35 @@ def small_core(mode: FlightMode) -> MecCore:
     return MecCore(EnvConfig(params=params, fleet=FleetConfig(mode=mode)), num_worlds=2)
 
 
+class CheckedPilot:
+    """The centroid pilot, checked at every decision against the hover heuristic whose decisions it shares."""
+
+    def __init__(self) -> None:
+        self.pilot, self.reference = CentroidHeuristicController(), HeuristicController()
+
+    def reset(self, view):
+        self.pilot.reset(view)
+        self.reference.reset(view)
+
+    def ue_actions(self, observations, view):
+        ue = self.pilot.ue_actions(observations, view)
+        assert np.array_equal(ue, self.reference.ue_actions(observations, view))  # mec.heuristic's UE part
+        return ue
+
+    def uav_actions(self, observations, view):
+        uav = self.pilot.uav_actions(observations, view)
+        codec = ActionCodec.of(view.params)
+        assert np.all((uav >= 0.0) & (uav <= 1.0))
+        assert np.all(uav[..., codec.uav_cpu_share] == 1.0) and np.all(uav[..., codec.uav_split] == 1.0)
+        return uav
+
+
 def test_the_heuristic_flies_lloyd_to_the_centroids_in_ideal_mode():
     core = small_core(FlightMode.IDEAL)
-    controller = CentroidHeuristicController()
-    reference = HeuristicController()
-    core.reset(3)
-    for _ in range(60):
-        ue = controller.ue_actions(core, core.ue_observations())
-        assert np.array_equal(ue, reference.ue_actions(core, core.ue_observations()))  # mec.heuristic's UE part
-        core.act_ues(ue)
-        uav = controller.uav_actions(core, core.uav_observations())
-        assert np.all((uav >= 0.0) & (uav <= 1.0)) and np.all(uav[..., 2:] == 1.0)  # full CPU, equal split
-        result = core.act_uavs(uav)
+    slots = []
+    run_episode(core, CheckedPilot(), 3, on_slot=slots.append)
+    assert len(slots) == 60
+    result = slots[-1].result
     centroid, counts = served_centroids(core.ue_xy_m, result.info.ue_association, 2)
     serving = counts > 0
     dist = np.linalg.norm(centroid - core.fleet.true_xy_m(), axis=-1)

@@ -10,9 +10,10 @@ import pytest
 from missions import replay
 from missions.export import ExportConfig, export_mission
 from missions.policies import ExportPolicy
-from uavflight import mavlink as mav
-from uavflight.mavlink_links import UdpLink
-from uavflight.tlog import read_tlog
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.links import UdpLink
+from uavflight.mavlink.signing import SigningConfig
+from uavflight.mavlink.tlog import read_tlog
 
 
 def small_export(tmp, name, **kw):
@@ -113,12 +114,12 @@ def test_resigned_frames_pass_a_keyed_receiver_whose_clock_is_now(tmp_path):
     key = tmp_path / "key.txt"
     key.write_text("replay-passphrase\n")
     signed = small_export(tmp_path, "signed", signing_key_file=key)
-    records = read_tlog(signed, signing=mav.SigningConfig.from_key_file(key))
+    records = read_tlog(signed, signing=SigningConfig.from_key_file(key))
     assert all(m.get_signed() for _, m in records)
 
     def deliver(**kw):
         with UdpLink() as link:
-            receiver = mav.MavEndpoint(link, 255, 191, signing=mav.SigningConfig.from_key_file(key))
+            receiver = MavEndpoint(link, 255, 191, signing=SigningConfig.from_key_file(key))
             receiver.poll(time.time_ns() // 1000)  # its signing clock at the wall clock, as a live GCS's
             result = replay.replay_tlog(signed, f"udpout:127.0.0.1:{link.local_address[1]}", speed=50.0, **kw)
             got = []
@@ -130,7 +131,7 @@ def test_resigned_frames_pass_a_keyed_receiver_whose_clock_is_now(tmp_path):
     result, got, stats = deliver()
     assert not result.resigned and got == [] and stats.frames_bad_signature == len(records)
     # re-signed for the target: every frame accepted, the same messages from the same systems
-    result, got, stats = deliver(signing=mav.SigningConfig.from_key_file(key))
+    result, got, stats = deliver(signing=SigningConfig.from_key_file(key))
     assert result.resigned and stats.frames_bad_signature == 0 and stats.frames_unsigned_rejected == 0
     assert [(m.get_srcSystem(), m.get_seq(), m.to_dict()) for m in got] == [
         (m.get_srcSystem(), m.get_seq(), m.to_dict()) for _, m in records
@@ -151,9 +152,8 @@ def test_command_line_prints_what_it_sent_and_refuses_bad_arguments(tlog, tmp_pa
         ([str(tlog), "--to", "udpout:127.0.0.1:14550", "--speed", "0"], "must be a finite number > 0"),
         ([str(tlog)], "--to"),
     ):
-        with pytest.raises(SystemExit) as exc:
-            replay.main(argv)
-        assert exc.value.code == 2 and match in capsys.readouterr().err
+        assert replay.main(argv) == 2
+        assert match in capsys.readouterr().err
     junk = tmp_path / "junk.tlog"
     junk.write_bytes(b"\x00" * 8 + b"not mavlink at all")
     assert replay.main([str(junk), "--to", "udpout:127.0.0.1:9"]) == 2

@@ -9,12 +9,14 @@ import pytest
 from missions import export, validate
 from missions.export import ExportConfig, export_mission
 from missions.policies import ExportPolicy
-from uavflight import mavlink as mav
 from uavflight.energy import RotorcraftPowerParams
-from uavflight.estimation import PositionFixNoise
-from uavflight.fleet import DEFAULT_START_TIME_US
+from uavflight.fleet.config import DEFAULT_START_TIME_US
 from uavflight.frames import GeoHome
-from uavflight.tlog import read_tlog
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.links import MemoryPipe
+from uavflight.mavlink.messages import setpoint_local_ned
+from uavflight.mavlink.signing import SigningConfig
+from uavflight.mavlink.tlog import read_tlog
 from uavflight.vehicle.battery import BatteryParams
 from uavflight.vehicle.dynamics import FlightRecord
 from uavflight.vehicle.multirotor import SimulatedMultirotors
@@ -27,15 +29,14 @@ TARGET_NED = [540.0, 500.0, -200.0]  # 40 m north of the start
 
 def fly(sender_signing, vehicle_signing, seconds=4.0):
     """One keyed (or not) vehicle sent the same 10 Hz position setpoint; returns (vehicle, north moved)."""
-    pipe = mav.MemoryPipe()
-    ground = mav.MavEndpoint(pipe.ground, 255, 190, signing=sender_signing)
+    pipe = MemoryPipe()
+    ground = MavEndpoint(pipe.ground, 255, 190, signing=sender_signing)
     params = MultirotorParams()
     vehicle = SimulatedMultirotors(
         [pipe.vehicle],
         [1],
         params=params,
         wind=WindParams(),
-        fix_noise=PositionFixNoise(),
         battery=BatteryParams(),
         power=RotorcraftPowerParams(),
         home=GeoHome(),
@@ -48,7 +49,7 @@ def fly(sender_signing, vehicle_signing, seconds=4.0):
     record = FlightRecord(1, steps_per_setpoint + 1)
     for k in range(round(seconds * 10)):
         t_us = DEFAULT_START_TIME_US + 100_000 * k
-        ground.send(mav.setpoint_local_ned(1, k * 100, TARGET_NED, [0, 0, 0], [0, 0, 0]), t_us)
+        ground.send(setpoint_local_ned(1, k * 100, TARGET_NED, [0, 0, 0], [0, 0, 0]), t_us)
         vehicle.receive(t_us)
         record.clear()
         vehicle.dynamics.record_state(record)
@@ -56,8 +57,8 @@ def fly(sender_signing, vehicle_signing, seconds=4.0):
     return vehicle, float(vehicle.dynamics.pos_ned_m[0, 0] - START_NED[0, 0])
 
 
-KEY = mav.SigningConfig.from_passphrase("vehicle-key")
-OTHER = mav.SigningConfig.from_passphrase("another-key")
+KEY = SigningConfig.from_passphrase("vehicle-key")
+OTHER = SigningConfig.from_passphrase("another-key")
 
 
 def test_signed_setpoints_fly():
@@ -93,7 +94,7 @@ def test_a_signed_export_verifies_with_its_key_only(tmp_path, capsys):
     assert s["signed"] is True
     assert s["link_counts"]["setpoints_accepted"] == [30, 30]  # the keyed vehicles flew every signed setpoint
     assert s["link_counts"]["uplink_unsigned_rejected"] == [0, 0]
-    records = read_tlog(result.tlog, signing=mav.SigningConfig.from_key_file(key))
+    records = read_tlog(result.tlog, signing=SigningConfig.from_key_file(key))
     assert records and all(m.get_signed() for _, m in records)
     assert validate.main([str(result.tlog), "--signing-key", str(key)]) == 0
     capsys.readouterr()

@@ -7,27 +7,36 @@ import pytest
 
 from missions import validate
 from missions.tlog_tracks import read_tracks
-from uavflight import mavlink as mav
 from uavflight.frames import xyz_to_ned
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.links import MemoryPipe
+from uavflight.mavlink.messages import (
+    TYPE_MASK_POS_ONLY,
+    TYPE_MASK_POS_VEL_ACC,
+    local_position_ned,
+    mavlink2,
+    setpoint_local_ned,
+)
+from uavflight.mavlink.tlog import TlogWriter
 
 T0_US = 1_735_689_600_000_000  # 2025-01-01T00:00:00Z
 H = 200.0
 
 
-def write_log(path, setpoints=None, fixes=None, *, type_mask=mav.TYPE_MASK_POS_VEL_ACC, frame=None):
+def write_log(path, setpoints=None, fixes=None, *, type_mask=TYPE_MASK_POS_VEL_ACC, frame=None):
     """setpoints: sysid -> [(t_s, pos_xyz, vel_xyz, acc_xyz)]; fixes: sysid -> [(t_s, pos_xyz)].
 
     The ground endpoint of each UAV's link records both directions, as the fleet's does.
     """
     setpoints, fixes = setpoints or {}, fixes or {}
     sysids = sorted(set(setpoints) | set(fixes))
-    with mav.TlogWriter(path) as rec:
-        pipes = {s: mav.MemoryPipe() for s in sysids}
-        ground = {s: mav.MavEndpoint(p.ground, 255, 190, recorder=rec) for s, p in pipes.items()}
-        vehicle = {s: mav.MavEndpoint(p.vehicle, s, 1) for s, p in pipes.items()}
+    with TlogWriter(path) as rec:
+        pipes = {s: MemoryPipe() for s in sysids}
+        ground = {s: MavEndpoint(p.ground, 255, 190, recorder=rec) for s, p in pipes.items()}
+        vehicle = {s: MavEndpoint(p.vehicle, s, 1) for s, p in pipes.items()}
         for s, rows in setpoints.items():
             for t_s, pos, vel, acc in rows:
-                msg = mav.setpoint_local_ned(
+                msg = setpoint_local_ned(
                     s, round(t_s * 1000), *(xyz_to_ned(v).tolist() for v in (pos, vel, acc)), type_mask=type_mask
                 )
                 if frame is not None:
@@ -36,7 +45,7 @@ def write_log(path, setpoints=None, fixes=None, *, type_mask=mav.TYPE_MASK_POS_V
         for s, rows in fixes.items():
             for t_s, pos in rows:
                 t_us = T0_US + round(t_s * 1e6)
-                vehicle[s].send(mav.local_position_ned(round(t_s * 1000), xyz_to_ned(pos).tolist(), [0, 0, 0]), t_us)
+                vehicle[s].send(local_position_ned(round(t_s * 1000), xyz_to_ned(pos).tolist(), [0, 0, 0]), t_us)
                 ground[s].poll(t_us)
     return path
 
@@ -108,7 +117,7 @@ def test_a_position_only_mask_is_differenced(tmp_path):
     # the velocity fields say 0 but the mask ignores them: 10 m/s comes from the positions
     setpoints, fixes = straight({1: 300.0})
     setpoints = {1: [(t, p, [0.0, 0.0, 0.0], a) for t, p, _, a in setpoints[1]]}
-    path = write_log(tmp_path / "pos.tlog", setpoints, fixes, type_mask=mav.TYPE_MASK_POS_ONLY)
+    path = write_log(tmp_path / "pos.tlog", setpoints, fixes, type_mask=TYPE_MASK_POS_ONLY)
     check = validate.validate_tlog(path, validate.KinematicLimits(speed_max_mps=9.0))
     assert {v.quantity for v in check.violations} == {validate.Quantity.SPEED}
     assert check.report.extremes[validate.Quantity.SPEED] == pytest.approx(10.0, rel=1e-5)
@@ -145,12 +154,10 @@ def test_limits_from_options_and_files(tmp_path, capsys):
     code, out, _ = run_cli(capsys, path, "--limits", summary, "--json")
     assert code == 1 and json.loads(out)["limits"]["speed_max_mps"] == 9.0
     limits.write_text(json.dumps({"speed_max": 9.0}))
-    with pytest.raises(SystemExit) as exc:
-        validate.main([str(path), "--limits", str(limits)])
-    assert exc.value.code == 2 and "unknown field" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:
-        validate.main([str(path), "--a-max", "-1"])
-    assert exc.value.code == 2 and "accel_max_mps2" in capsys.readouterr().err
+    assert validate.main([str(path), "--limits", str(limits)]) == 2
+    assert "unknown field" in capsys.readouterr().err
+    assert validate.main([str(path), "--a-max", "-1"]) == 2
+    assert "accel_max_mps2" in capsys.readouterr().err
 
 
 def test_truncated_random_empty_and_missing_files_exit_2_saying_which(tmp_path, capsys):
@@ -164,7 +171,8 @@ def test_truncated_random_empty_and_missing_files_exit_2_saying_which(tmp_path, 
     noise.write_bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8).tobytes())
     code, out, err = run_cli(capsys, noise, "--json")
     assert code == 2 and "is not a MAVLink tlog" in err
-    assert json.loads(out) == {"ok": False, "file": str(noise), "error": err.removeprefix("error: ").strip()}
+    message = err.removeprefix("python -m missions.validate: error: ").strip()
+    assert json.loads(out) == {"ok": False, "file": str(noise), "error": message}
     empty = tmp_path / "empty.tlog"
     empty.write_bytes(b"")
     code, _, err = run_cli(capsys, empty)
@@ -174,7 +182,7 @@ def test_truncated_random_empty_and_missing_files_exit_2_saying_which(tmp_path, 
 
 
 def test_logs_that_cannot_be_validated_exit_2(tmp_path, capsys):
-    other_frame = write_log(tmp_path / "frame.tlog", *straight({1: 300.0}), frame=mav.mavlink2.MAV_FRAME_BODY_NED)
+    other_frame = write_log(tmp_path / "frame.tlog", *straight({1: 300.0}), frame=mavlink2.MAV_FRAME_BODY_NED)
     code, _, err = run_cli(capsys, other_frame)
     assert code == 2 and "only MAV_FRAME_LOCAL_NED" in err
     twice = {1: [(0.0, [0, 0, H], [0, 0, 0], [0, 0, 0]), (0.0, [1, 0, H], [0, 0, 0], [0, 0, 0])]}

@@ -1,4 +1,4 @@
-"""SystemParams and its parts: defaults against MODEL.md's tables, refusal of nonsense, derived values."""
+"""SystemParams and its parts: defaults against docs/model.md's tables, refusal of nonsense, derived values."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from mec.params import (
     TaskParams,
 )
 from uavflight.energy import RotorcraftPowerParams
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
 
 
 def test_table_one_defaults() -> None:

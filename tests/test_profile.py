@@ -1,4 +1,4 @@
-"""The jerk-limited reference planner (uavflight.profile): norm limits, v_max, slot joins, ruckig."""
+"""The jerk-limited reference planner (uavflight.guidance.planner): norm limits, v_max, slot joins, ruckig."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import ruckig
 from hypothesis import given
 from hypothesis import strategies as st
 
-from uavflight.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, validate_trajectory
-from uavflight.profile import (
+from uavflight.guidance.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, validate_trajectory
+from uavflight.guidance.planner import (
     ADMISSIBLE_REL_TOL,
     JerkLimitedPlanner,
     JerkProfiles,

@@ -113,7 +113,7 @@ def test_bad_configuration_is_refused():
         AssociationThenPartition(Beta(torch.ones(2, M), torch.ones(2, M)), Beta(torch.ones(M), torch.ones(M)))
 
 
-@pytest.mark.parametrize("algo", ["bmappo", "mappo"])
+@pytest.mark.parametrize("algo", ["bmappo", pytest.param("mappo", marks=pytest.mark.slow)])
 def test_a_tiny_run_through_the_cli(tmp_path, algo, capsys):
     out = tmp_path / "run"
     argv = ["--algo", algo, "--episodes", "2", "--n-envs", "1", "--episode-length", "8", "--ues", "4", "--uavs", "2"]

@@ -1,20 +1,18 @@
 """rl.diagnose: the behaviour figures, the counterfactual overrides, and its command line."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
-from rl import diagnose, evaluate, train
+from rl import diagnose, evaluate
 
 
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    argv = ["--episodes", "2", "--n-envs", "1", "--episode-length", "10", "--ues", "6", "--uavs", "2"]
-    argv += ["--out", str(out), "--no-progress", "--eval-episodes", "1", "--flight", "ideal"]
-    assert train.main(argv) == 0
-    return out / "checkpoint.pt"
+@pytest.fixture
+def checkpoint(tiny_run):
+    return tiny_run / "checkpoint.pt"  # conftest's: 4 UEs, 2 UAVs, trained on IDEAL flight
 
 
 def test_split_min_ratio_by_hand():
@@ -61,13 +59,22 @@ def test_the_table_names_every_row_and_figure(checkpoint, capsys):
 
 
 def test_bad_input_is_refused(checkpoint, tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "0"])
-    assert exc.value.code == 2 and "episodes = 0" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        diagnose.main(["--checkpoint", str(checkpoint), "--seed", "-1"])
-    assert "seed = -1" in capsys.readouterr().err
+    assert diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "0"]) == 2
+    assert "argument --episodes: must be >= 1, got 0" in capsys.readouterr().err
+    assert diagnose.main(["--checkpoint", str(checkpoint), "--seed", "-1"]) == 2
+    assert "argument --seed: must be >= 0, got -1" in capsys.readouterr().err
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     assert diagnose.main(["--checkpoint", str(bad)]) == 2
     assert "checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_python_m_rl_diagnose_prints_what_main_prints(checkpoint, capsys):
+    args = ["--checkpoint", str(checkpoint), "--episodes", "1", "--json"]
+    done = subprocess.run(
+        [sys.executable, "-m", "rl.diagnose", *args], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert diagnose.main(args) == 0
+    assert json.loads(done.stdout) == json.loads(capsys.readouterr().out)

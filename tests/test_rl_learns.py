@@ -15,6 +15,8 @@ from rl.config import Algo
 from rl.train import build_parser, config_from_args
 from rl.trainer import Trainer
 
+pytestmark = pytest.mark.slow  # four trainings of 24 updates each
+
 
 @pytest.mark.parametrize("ue_actor", ["mlp", "autoregressive"])
 @pytest.mark.parametrize("algo", [Algo.BMAPPO, Algo.MAPPO])

@@ -1,9 +1,14 @@
-"""Smoke tests of the benchmark and comparison CLIs on tiny budgets."""
+"""Smoke tests of the benchmark and comparison CLIs on tiny budgets: rl.compare in-process (main(argv)),
+rl.bench's quick run in a separate interpreter (``python -m rl.bench`` itself, its timings in a process of
+their own)."""
 
 import json
 import subprocess
 import sys
 
+import pytest
+
+from rl import bench, compare
 from rl.train import build_parser, config_from_args
 from rl.trainer import Trainer
 
@@ -14,6 +19,12 @@ def run_cli(module, *args, timeout=600):
     )
 
 
+def test_bench_refuses_a_duration_of_zero(run_main):
+    done = run_main(bench.main, "--seconds", "0")
+    assert done.returncode == 2 and "--seconds" in done.stderr
+
+
+@pytest.mark.slow
 def test_bench_quick_prints_every_section_as_json():
     proc = run_cli("rl.bench", "--quick", "--json", "--seconds", "0.05")
     assert proc.returncode == 0, proc.stderr
@@ -36,10 +47,27 @@ def test_bench_quick_prints_every_section_as_json():
         assert figures[key] > 0, key
     shares = [figures[f"flight.ruckig.share.{k}"] for k in ("ruckig", "mavlink", "physics", "filter")]
     assert 0 < sum(shares) < 1.5
-    assert run_cli("rl.bench", "--seconds", "0").returncode == 2
 
 
-def test_compare_builds_the_table_with_baselines(tmp_path):
+def test_compare_reads_a_run_folder(tiny_run, tmp_path, run_main):
+    done = run_main(compare.main, tiny_run, "--last", "2", "--json")
+    assert done.returncode == 0, done.stderr
+    groups = json.loads(done.stdout)
+    assert list(groups) == ["bmappo/ideal"] and len(groups["bmappo/ideal"]) == 1
+    assert set(groups["bmappo/ideal"][0]) == set(compare.FIGURES)
+    done = run_main(compare.main, tmp_path, "--last", "2")
+    assert done.returncode == 2 and "not a run folder" in done.stderr
+
+
+@pytest.mark.slow
+def test_python_m_rl_compare_prints_the_table(tiny_run):
+    proc = run_cli("rl.compare", str(tiny_run), "--last", "2")
+    assert proc.returncode == 0, proc.stderr
+    assert "| bmappo/ideal | 1 |" in proc.stdout
+
+
+@pytest.mark.slow
+def test_compare_builds_the_table_with_baselines(tmp_path, run_main):
     runs = []
     for seed in (0, 1):
         args = [
@@ -60,19 +88,19 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
         out = tmp_path / f"run{seed}"
         Trainer(config, out, progress=False).run()
         runs.append(str(out))
-    proc = run_cli("rl.compare", *runs, "--last", "2", "--baselines", "--baseline-episodes", "1", "--json")
+    proc = run_main(compare.main, *runs, "--last", "2", "--baselines", "--baseline-episodes", "1", "--json")
     assert proc.returncode == 0, proc.stderr
     groups = json.loads(proc.stdout)
     assert set(groups) == {"bmappo/ideal", "random/ideal", "heuristic/ideal"}
     assert len(groups["bmappo/ideal"]) == 2 and len(groups["heuristic/ideal"]) == 3
-    proc = run_cli("rl.compare", *runs, "--last", "2")
+    proc = run_main(compare.main, *runs, "--last", "2")
     assert "| bmappo/ideal | 2 |" in proc.stdout
-    proc = run_cli("rl.compare", str(tmp_path), "--last", "2")
+    proc = run_main(compare.main, str(tmp_path), "--last", "2")
     assert proc.returncode == 2 and "not a run folder" in proc.stderr
     # One baseline row per flight mode cannot stand for two scenarios: refused, naming the runs.
     other = config_from_args(build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1"]))
     Trainer(other, tmp_path / "run_k3", progress=False).run()
-    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_k3"), "--last", "2", "--baselines")
+    proc = run_main(compare.main, *runs, str(tmp_path / "run_k3"), "--last", "2", "--baselines")
     assert proc.returncode == 2 and "differ in more than the seed" in proc.stderr and "run_k3" in proc.stderr
     # A PPO variant is a row of its own, named by its --set; another budget in one row is refused.
     for name, extra in (
@@ -83,7 +111,7 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
         cfg = config_from_args(build_parser().parse_args([*args, "--eval-episodes", "1", *extra]))
         Trainer(cfg, tmp_path / name, progress=False).run()
     variants = [str(tmp_path / "run_ar"), str(tmp_path / "run_hidden")]
-    proc = run_cli("rl.compare", *runs, *variants, "--last", "2", "--json")
+    proc = run_main(compare.main, *runs, *variants, "--last", "2", "--json")
     assert proc.returncode == 0, proc.stderr
     rows = {k: len(v) for k, v in json.loads(proc.stdout).items()}
     assert rows == {
@@ -96,7 +124,7 @@ def test_compare_builds_the_table_with_baselines(tmp_path):
         build_parser().parse_args([*args[:1], "3", *args[2:], "--eval-episodes", "1", "--algo", "mappo"])
     )
     Trainer(mappo_k3, tmp_path / "run_mappo_k3", progress=False).run()
-    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_mappo_k3"), "--last", "2", "--baselines")
+    proc = run_main(compare.main, *runs, str(tmp_path / "run_mappo_k3"), "--last", "2", "--baselines")
     assert proc.returncode == 2 and "different environments" in proc.stderr
-    proc = run_cli("rl.compare", *runs, str(tmp_path / "run_long"), "--last", "2")
+    proc = run_main(compare.main, *runs, str(tmp_path / "run_long"), "--last", "2")
     assert proc.returncode == 2 and "episodes: 3 != 4" in proc.stderr

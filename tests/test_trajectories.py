@@ -6,8 +6,8 @@ import pytest
 
 from mec.core import EnvConfig, MecCore
 from mec.params import ScenarioParams, SystemParams
-from uavflight.fleet import FleetConfig, FlightMode
-from uavflight.limits import REFERENCE_CHECKS, Quantity, validate_trajectory
+from uavflight.fleet.config import FleetConfig, FlightMode
+from uavflight.guidance.limits import REFERENCE_CHECKS, Quantity, validate_trajectory
 
 PARAMS = SystemParams(scenario=ScenarioParams(num_ues=4, num_uavs=3, num_slots=25))
 DENSE = np.linspace(0.0, 1.0, 101)[:-1]  # 100 Hz within each slot

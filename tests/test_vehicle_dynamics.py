@@ -16,11 +16,10 @@ from hypothesis import strategies as st
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 from scipy.spatial.transform import Rotation
 
-from uavflight.energy import propulsion_energy_j, propulsion_power_w
+from uavflight.energy import STANDARD_GRAVITY_MPS2, RotorcraftPowerParams, propulsion_energy_j, propulsion_power_w
 from uavflight.vehicle.controller import PositionController, ReferencePhase, StateRows
 from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
 from uavflight.vehicle.params import (
-    STANDARD_GRAVITY_MPS2,
     AirframeParams,
     GuidedModeParams,
     MultirotorParams,
@@ -185,10 +184,10 @@ def test_tilt_limit_bounds_the_horizontal_acceleration(heading, demand_mps2, til
     """Level flight under an acceleration demand up to 4 g, reversed halfway: the tilt never exceeds
     tilt_max; the thrust's horizontal part never exceeds (g0 - its vertical part) tan(tilt_max), exactly;
     and with the altitude held that is g0 tan(tilt_max), up to the altitude loop's transients."""
-    airframe = AirframeParams() if drag else AirframeParams(fuselage_drag_area_m2=0.0)
+    body = RotorcraftPowerParams() if drag else RotorcraftPowerParams(fuselage_drag_ratio=0.0)
     tilt_max = math.radians(tilt_max_deg)
-    params = MultirotorParams(airframe=airframe, controller=PositionControllerParams(tilt_max_rad=tilt_max))
-    batch = MultirotorBatch(1, params)
+    params = MultirotorParams(controller=PositionControllerParams(tilt_max_rad=tilt_max))
+    batch = MultirotorBatch(1, params, rotorcraft=body)
     batch.reset(ORIGIN_NED[None])
     demand = demand_mps2 * np.array([math.cos(heading), math.sin(heading), 0.0])
     pos, vel = ORIGIN_NED.copy(), np.zeros(3)
@@ -204,9 +203,9 @@ def test_tilt_limit_bounds_the_horizontal_acceleration(heading, demand_mps2, til
             tilt.append(batch.tilt_rad[0])
             velocity.append(batch.vel_ned_mps[0])
             acceleration.append(batch.acc_ned_mps2[0])
-    thrust_acc = _thrust_acceleration(np.array(attitude), np.array(thrust), airframe.mass_kg)
+    thrust_acc = _thrust_acceleration(np.array(attitude), np.array(thrust), body.mass_kg)
     v = np.array(velocity)
-    drag_acc = airframe.drag_coefficient_per_m * np.linalg.norm(v, axis=1, keepdims=True) * v
+    drag_acc = body.drag_coefficient_per_m * np.linalg.norm(v, axis=1, keepdims=True) * v
     # The acceleration is thrust, gravity and drag, nothing else.
     np.testing.assert_allclose(np.array(acceleration), thrust_acc + np.array([0.0, 0.0, G0]) - drag_acc, atol=1e-9)
     horizontal = np.hypot(thrust_acc[:, 0], thrust_acc[:, 1])
@@ -219,8 +218,8 @@ def test_attitude_follows_a_steady_acceleration() -> None:
     """A steady acceleration of 1.5 m/s^2 without drag (reached with a jerk ramp, then held 15 s for the
     velocity loop's integrator to settle): north, pitch -atan(1.5 / g0) and no roll; east, roll
     atan(1.5 / g0); thrust m sqrt(g0^2 + 1.5^2)."""
-    params = MultirotorParams(airframe=AirframeParams(fuselage_drag_area_m2=0.0))
-    batch = MultirotorBatch(2, params)
+    body = RotorcraftPowerParams(fuselage_drag_ratio=0.0)
+    batch = MultirotorBatch(2, rotorcraft=body)
     start = np.tile(ORIGIN_NED, (2, 1))
     batch.reset(start)
     accel, ramp_s = 1.5, 1.0
@@ -241,8 +240,7 @@ def test_attitude_follows_a_steady_acceleration() -> None:
     angle = math.atan(accel / G0)
     np.testing.assert_allclose(batch.attitude_rad[0], [0.0, -angle, 0.0], atol=1e-4)
     np.testing.assert_allclose(batch.attitude_rad[1], [angle, 0.0, 0.0], atol=1e-4)
-    mass = params.airframe.mass_kg
-    np.testing.assert_allclose(batch.thrust_n, mass * math.hypot(G0, accel), rtol=1e-5)
+    np.testing.assert_allclose(batch.thrust_n, body.mass_kg * math.hypot(G0, accel), rtol=1e-5)
     np.testing.assert_allclose(batch.acc_ned_mps2, accel * direction, atol=1e-3)
 
 
@@ -538,8 +536,8 @@ def test_holds_position_in_a_steady_wind() -> None:
         batch.advance(STEPS_PER_SETPOINT)
     assert np.linalg.norm(batch.pos_ned_m[0] - ORIGIN_NED) < 0.01
     # The thrust's horizontal part balances the drag of 6 m/s of air.
-    k = batch.params.airframe.drag_coefficient_per_m
-    thrust_acc = _thrust_acceleration(batch.attitude_rad, batch.thrust_n, batch.params.airframe.mass_kg)
+    k = batch.rotorcraft.drag_coefficient_per_m
+    thrust_acc = _thrust_acceleration(batch.attitude_rad, batch.thrust_n, batch.rotorcraft.mass_kg)
     # The air moves north at 6 m/s past the vehicle, so the thrust leans south, into the wind.
     np.testing.assert_allclose(thrust_acc[0, :2], [-k * 36.0, 0.0], atol=1e-4)
 
@@ -628,10 +626,11 @@ def test_bad_setpoints_and_states_raise() -> None:
         (lambda: MultirotorParams(airframe=GuidedModeParams()), "airframe"),
         (lambda: AirframeParams(attitude_time_constant_s=0.0), "attitude_time_constant_s"),
         (lambda: AirframeParams(motor_time_constant_s=-0.01), "motor_time_constant_s"),
-        (lambda: AirframeParams(mass_kg=0.0), "mass_kg"),
+        (lambda: RotorcraftPowerParams(mass_kg=0.0), "mass_kg"),
         (lambda: AirframeParams(thrust_to_weight=1.0), "thrust_to_weight"),
         (lambda: AirframeParams(min_thrust_fraction=0.5), "min_thrust_fraction"),
-        (lambda: AirframeParams(fuselage_drag_area_m2=-1.0), "fuselage_drag_area_m2"),
+        (lambda: RotorcraftPowerParams(fuselage_drag_ratio=-1.0), "fuselage_drag_ratio"),
+        (lambda: MultirotorBatch(1, rotorcraft=AirframeParams()), "rotorcraft"),
         (lambda: PositionControllerParams(tilt_max_rad=math.pi / 2), "tilt_max_rad"),
         (lambda: PositionControllerParams(vel_p_xy=0.0), "vel_p_xy"),
         (lambda: PositionControllerParams(vel_i_xy=-1.0), "vel_i_xy"),

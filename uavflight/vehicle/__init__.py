@@ -1,1 +1,2 @@
-"""Simulated vehicles that consume MAVLink setpoints and report telemetry."""
+"""Simulated multirotors: airframe parameters, sensors, cascaded controller, dynamics, wind, battery, and their
+MAVLink side (setpoints in, telemetry out)."""

@@ -32,7 +32,8 @@ dynamics.py) never leaves it. The collective thrust is u / cos(tilt) at the vehi
 
 SPEED. The controller reads the vehicle's fused state array (rows of ``StateRows`` by N vehicles,
 component-major so that every row is contiguous). Its linear part (P, PID, feed-forward and the
-integrator step) is one (9, R) x (R, N) matrix product; one comparison tells whether any limit could
+integrator step) is one (9, R) x (R, M) matrix product per world of M vehicles (the same BLAS call in every
+batch, so a world flies the same alone or among others); one comparison tells whether any limit could
 bind, and only then does the exact limiting run (``_limit``), so an unlimited step costs a dozen array
 operations.
 """
@@ -45,8 +46,8 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from uavflight.energy import STANDARD_GRAVITY_MPS2
 from uavflight.vehicle.params import (
-    STANDARD_GRAVITY_MPS2,
     AirframeParams,
     GuidedModeParams,
     PositionControllerParams,
@@ -133,12 +134,25 @@ class PositionController:
         airframe: AirframeParams,
         dt_s: float,
         drag_row: int | None,
+        vehicles_per_world: int | None = None,
     ) -> None:
+        """vehicles_per_world: the vehicles come in whole worlds of this many (None: one world of all)."""
         n = state.shape[1]
+        m = n if vehicles_per_world is None else vehicles_per_world
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1 or n % m:
+            raise ValueError(f"vehicles_per_world = {vehicles_per_world!r}: must divide the {n} vehicles")
+        if not state.flags.c_contiguous:
+            raise ValueError("state must be C-contiguous: the controller reads it through per-world views")
         self.params = params
         self._state = state
         self._gain = gain_matrix(params, dt_s, drag_row)
         self._out = np.zeros((9, n))  # [c, I_next, a_cmd]
+        # The linear part as one product per world, (9, R) x (R, M) on (W, R, M) views: BLAS computes a
+        # column of one (9, R) x (R, N) product differently with N (column blocks of 4 here, others
+        # elsewhere), which would tie a world's flight to its batch; one call per world has the same
+        # shape in every batch. About 5 us a step more than one product at W = 8 worlds of 5.
+        self._state_by_world = state.reshape(state.shape[0], n // m, m).transpose(1, 0, 2)
+        self._out_by_world = self._out.reshape(9, n // m, m).transpose(1, 0, 2)
         self.acc_cmd = self._out[6:9]
         self._integrator = state[StateRows.INTEGRATOR : StateRows.INTEGRATOR + 3]
         self._sec_tilt: NDArray[np.float64] = np.ones(n)
@@ -206,8 +220,8 @@ class PositionController:
 
     def update(self) -> None:
         """One step of the cascade, from the state to ``command``."""
-        out, up, check = self._out, self._up, self._check
-        np.dot(self._gain, self._state, out=out)
+        up, check = self._up, self._check
+        np.matmul(self._gain, self._state_by_world, out=self._out_by_world)
         np.abs(self._out_limited_part, out=self._check_limited_part)
         np.hypot(self._out_acc_n, self._out_acc_e, out=self._check_acc_h)
         np.subtract(self._g0, self._out_acc_d, out=up)

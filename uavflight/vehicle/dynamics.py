@@ -8,8 +8,8 @@ N is B worlds x M UAVs flattened. The model per vehicle:
 
 with the collective thrust T along the body's up axis u (yaw held at 0; s is the tilt vector of
 controller.py, whose norm is tan(tilt)), quadratic fuselage drag on the air-relative velocity (k = 1/2 rho
-S_FP / m with Zeng 2019's S_FP, see params.py), the wind w of wind.py (calm by default), and first-order
-lags on attitude and thrust.
+S_FP / m, the rotorcraft's: uavflight.energy.RotorcraftPowerParams), the wind w of wind.py (calm by default),
+and first-order lags on attitude and thrust.
 
 One physics step: the controller computes its command from the state; position and velocity advance
 exactly for the step's constant acceleration (p += v dt + a dt^2 / 2, v += a dt); the lags advance exactly
@@ -27,16 +27,20 @@ three. A step costs about thirty operations. The public accessors return (N, 3) 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uavflight.energy import STANDARD_GRAVITY_MPS2, RotorcraftPowerParams
+from uavflight.streams import WorldNormals
 from uavflight.vehicle.controller import GuidedMode, PositionController, ReferencePhase, StateRows
-from uavflight.vehicle.params import STANDARD_GRAVITY_MPS2, MultirotorParams
+from uavflight.vehicle.params import MultirotorParams
 from uavflight.vehicle.wind import WindField, WindParams
 
 _R = StateRows
 _DEFAULT_PARAMS = MultirotorParams()
+_ZENG = RotorcraftPowerParams()
 _CALM = WindParams()
 
 
@@ -154,26 +158,31 @@ class MultirotorBatch:
         num_vehicles: int,
         params: MultirotorParams = _DEFAULT_PARAMS,
         wind: WindParams = _CALM,
-        seed: int | np.random.SeedSequence | None = 0,
+        seed: int | np.random.SeedSequence | Sequence[np.random.SeedSequence] | None = 0,
+        rotorcraft: RotorcraftPowerParams = _ZENG,
     ) -> None:
         n = _require_count("num_vehicles", num_vehicles, 1)
         if not isinstance(params, MultirotorParams):
             raise ValueError(f"params = {params!r}: must be a MultirotorParams")
+        if not isinstance(rotorcraft, RotorcraftPowerParams):
+            raise ValueError(f"rotorcraft = {rotorcraft!r}: must be a RotorcraftPowerParams")
         if not isinstance(wind, WindParams):
             raise ValueError(f"wind = {wind!r}: must be a WindParams")
         self.num_vehicles = n
         self.params = params
+        self.rotorcraft = rotorcraft
         self._dt = params.physics_dt_s
         dt = self._dt
         airframe = params.airframe
-        self._mass = airframe.mass_kg
-        self._mass_0d = np.array(airframe.mass_kg)
-        self._drag_k = np.array(airframe.drag_coefficient_per_m)
-        self._has_drag = airframe.fuselage_drag_area_m2 > 0.0
+        self._mass = rotorcraft.mass_kg
+        self._mass_0d = np.array(rotorcraft.mass_kg)
+        self._drag_k = np.array(rotorcraft.drag_coefficient_per_m)
+        self._has_drag = rotorcraft.fuselage_drag_area_m2 > 0.0
         self._g0 = np.array(STANDARD_GRAVITY_MPS2)
 
-        self._rng = np.random.default_rng(seed)
-        self.wind = WindField(n, wind, dt, self._rng)
+        # The gusts' stream: one for all the vehicles, or one per world of a sequence (uavflight.streams).
+        worlds = WorldNormals.of(seed, n)
+        self.wind = WindField(n, wind, dt, worlds)
         self._windy = self.wind.enabled
 
         s = np.zeros((_R.COUNT, n))
@@ -227,7 +236,9 @@ class MultirotorBatch:
         # feed forward. In wind the autopilot only knows its ground velocity.
         drag_row = None if not feedforward else (_R.GROUND_DRAG if self._windy else _R.DRAG)
         self._ground_feedforward = feedforward and self._windy
-        self.controller = PositionController(s, params.controller, airframe, dt, drag_row)
+        self.controller = PositionController(
+            s, params.controller, airframe, dt, drag_row, vehicles_per_world=worlds.vehicles_per_world
+        )
         self.controller.set_sec_tilt(self._sec_tilt)
         self.guided = GuidedMode(s, params.guided, dt)
         self._step_index = 0

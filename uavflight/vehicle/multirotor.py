@@ -17,21 +17,31 @@ are ``MultirotorBatch``; the telemetry it sends, at the rates of ``TelemetryRate
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight import mavlink as mav
 from uavflight.checks import require_nonnegative
 from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
-from uavflight.estimation import PositionFixNoise, draw_position_fix_noise
 from uavflight.frames import GeoHome
-from uavflight.mavlink_links import Link
-from uavflight.telemetry import TelemetryEncoder, VehicleState
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.links import Link
+from uavflight.mavlink.messages import (
+    MAV_FRAME_LOCAL_NED,
+    TYPE_MASK_POS_VEL_ACC,
+    VEHICLE_COMPID,
+    heartbeat_vehicle,
+    setpoint_local_ned,
+)
+from uavflight.mavlink.signing import SigningConfig
+from uavflight.streams import WorldNormals, child_seed
 from uavflight.vehicle.battery import BatteryParams, BatteryState
 from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
 from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.sensors import draw_position_fix_noise
+from uavflight.vehicle.telemetry import TelemetryEncoder, VehicleState
 from uavflight.vehicle.wind import WindParams
 
 
@@ -97,37 +107,40 @@ class SimulatedMultirotors:
         *,
         params: MultirotorParams,
         wind: WindParams,
-        fix_noise: PositionFixNoise,
         battery: BatteryParams,
         power: RotorcraftPowerParams,
         home: GeoHome,
         boot_time_us: int,
-        seed: np.random.SeedSequence,
-        signing: mav.SigningConfig | None = None,
+        seed: np.random.SeedSequence | Sequence[np.random.SeedSequence],
+        signing: SigningConfig | None = None,
     ) -> None:
+        """seed: one SeedSequence for all N vehicles (one world), or one per world of N / len(seed)
+        vehicles (world-major), each world's gusts and GNSS noise from its own children 0 and 1."""
         n = len(links)
         if len(sysids) != n:
             raise ValueError(f"{n} links but {len(sysids)} sysids")
-        dyn_seed, noise_seed = seed.spawn(2)
+        worlds = (seed,) if isinstance(seed, np.random.SeedSequence) else tuple(seed)
+        dyn_seed = [child_seed(s, 0) for s in worlds]
+        noise_seed = [child_seed(s, 1) for s in worlds]
         self.num_vehicles = n
         self.sysids = list(sysids)
         self.endpoints = [
-            mav.MavEndpoint(link, sysid, mav.VEHICLE_COMPID, signing=signing)
+            MavEndpoint(link, sysid, VEHICLE_COMPID, signing=signing)
             for link, sysid in zip(links, sysids, strict=True)
         ]
-        self.dynamics = MultirotorBatch(n, params, wind, seed=dyn_seed)
-        self.fix_noise = fix_noise
+        self.dynamics = MultirotorBatch(n, params, wind, seed=dyn_seed, rotorcraft=power)
+        self.fix_noise = params.gnss
         self.battery_params = battery
         self.power = power
         self.home = home
         self.boot_time_us = boot_time_us
-        self._noise_rng = np.random.default_rng(noise_seed)
+        self._noise = WorldNormals.of(noise_seed, n)
         self.battery = BatteryState.fresh(n)
         self.counts = VehicleLinkCounts(*(np.zeros(n, dtype=np.int64) for _ in range(4)))
-        self._heartbeat = mav.heartbeat_vehicle()
+        self._heartbeat = heartbeat_vehicle()
         self.telemetry = TelemetryEncoder(self.endpoints, home, boot_time_us)
         self._power_w = propulsion_power_w(np.zeros(n), power)
-        self._setpoint_type = type(mav.setpoint_local_ned(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        self._setpoint_type = type(setpoint_local_ned(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         self._sp_pos = np.zeros((n, 3))
         self._sp_vel = np.zeros((n, 3))
         self._sp_acc = np.zeros((n, 3))
@@ -160,7 +173,7 @@ class SimulatedMultirotors:
                 if msg.target_system != sysid:
                     self.counts.foreign[i] += 1
                     continue
-                if msg.coordinate_frame != mav.MAV_FRAME_LOCAL_NED or msg.type_mask != mav.TYPE_MASK_POS_VEL_ACC:
+                if msg.coordinate_frame != MAV_FRAME_LOCAL_NED or msg.type_mask != TYPE_MASK_POS_VEL_ACC:
                     self.counts.unsupported[i] += 1
                     continue
                 self._sp_pos[i] = (msg.x, msg.y, msg.z)
@@ -195,7 +208,7 @@ class SimulatedMultirotors:
         state = VehicleState()
         if "local_position" in due or "global_position" in due:
             # The navigation solution: the true position with GNSS-like fix noise, the true velocity.
-            fix = dyn.pos_ned_m + draw_position_fix_noise(self._noise_rng, self.num_vehicles, self.fix_noise)
+            fix = dyn.pos_ned_m + draw_position_fix_noise(self._noise, self.num_vehicles, self.fix_noise)
             self.last_fix_ned_m = fix
             state.pos_ned_m, state.vel_ned_mps = fix, dyn.vel_ned_mps
         if "attitude" in due or "global_position" in due:

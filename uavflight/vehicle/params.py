@@ -4,10 +4,11 @@ Kept apart from the dynamics and the controller (as RotorPy keeps its vehicle pa
 default each, every value the paper does not give citing where it comes from. SI units throughout;
 angles in radians, rates in hertz, time constants in seconds.
 
-The airframe is the paper's rotorcraft: MODEL.md's propulsion power is Zeng, Xu and Zhang 2019's, whose
-aircraft weighs W = 20 N, so m = W / g0. Its fuselage drag uses the same model's equivalent flat-plate
-area S_FP = d0 * s * A0 (Zeng 2019, eq. (11) and Table I), so that the drag force it flies against is the
-one whose parasite power ``uavflight.energy`` charges for: D = 1/2 rho S_FP V^2.
+The body that flies is the paper's rotorcraft, ``uavflight.energy.RotorcraftPowerParams``: its mass, fuselage
+drag area S_FP = d0 s A0 and the air density are read from there, so that the drag force the vehicle flies
+against is the one whose parasite power the energy model charges for, D = 1/2 rho S_FP V^2, and one value of
+each lives in one place (docs/model.md, "One airframe"). ``AirframeParams`` holds the rest of the airframe:
+thrust range and actuator lags.
 """
 
 from __future__ import annotations
@@ -16,22 +17,16 @@ import math
 from dataclasses import dataclass, field
 
 from uavflight.checks import require_in_range, require_nonnegative, require_positive
-from uavflight.energy import RotorcraftPowerParams
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
+from uavflight.vehicle.sensors import PositionFixNoise
 
-#: Standard gravity g0 (CGPM 1901, ISO 80000-3), m/s^2.
-STANDARD_GRAVITY_MPS2 = 9.80665
-
-_ZENG = RotorcraftPowerParams()
 _LIMITS = KinematicLimits()
 
 
 @dataclass(frozen=True)
 class AirframeParams:
-    """The flying body: mass, thrust range, actuator lags, drag."""
+    """The airframe's thrust range and actuator lags (mass, drag and air density: the rotorcraft's)."""
 
-    # Zeng, Xu, Zhang 2019 (the paper's power model): aircraft weight W = 20 N.
-    mass_kg: float = 20.0 / STANDARD_GRAVITY_MPS2
     # PX4 MPC_THR_HOVER default 0.5: hover at half of the collective thrust, i.e. thrust-to-weight 2 with
     # the linear thrust curve that PX4's hover-thrust estimator assumes.
     thrust_to_weight: float = 2.0
@@ -44,29 +39,12 @@ class AirframeParams:
     # PX4's x500 in Gazebo (gz MulticopterMotorModel): rotor time constants 0.0125 s up, 0.025 s down;
     # one first-order lag for the collective thrust, the slower of the two.
     motor_time_constant_s: float = 0.025
-    # Zeng 2019: fuselage equivalent flat-plate area S_FP = d0 * s * A0 (0.6 * 0.05 * 0.503 m^2).
-    fuselage_drag_area_m2: float = _ZENG.fuselage_drag_ratio * _ZENG.rotor_solidity * _ZENG.rotor_disc_area_m2
-    air_density_kgpm3: float = _ZENG.air_density_kgpm3  # rho_air, Zeng 2019
 
     def __post_init__(self) -> None:
-        require_positive(self, ("mass_kg", "attitude_time_constant_s", "motor_time_constant_s", "air_density_kgpm3"))
+        require_positive(self, ("attitude_time_constant_s", "motor_time_constant_s"))
         require_in_range(self, "thrust_to_weight", 1.0, math.inf, low_open=True, high_open=True)
-        require_nonnegative(self, ("fuselage_drag_area_m2",))
         # The least thrust must lie below the weight, or the vehicle could not descend or hold altitude.
         require_in_range(self, "min_thrust_fraction", 0.0, 1.0 / self.thrust_to_weight, high_open=True)
-
-    @property
-    def weight_n(self) -> float:
-        return self.mass_kg * STANDARD_GRAVITY_MPS2
-
-    @property
-    def max_thrust_n(self) -> float:
-        return self.thrust_to_weight * self.weight_n
-
-    @property
-    def drag_coefficient_per_m(self) -> float:
-        """k in a_drag = -k |v_air| v_air: 1/2 rho S_FP / m (1/m)."""
-        return 0.5 * self.air_density_kgpm3 * self.fuselage_drag_area_m2 / self.mass_kg
 
 
 @dataclass(frozen=True)
@@ -144,12 +122,15 @@ class GuidedModeParams:
 
 @dataclass(frozen=True)
 class MultirotorParams:
-    """Everything a ``MultirotorBatch`` needs besides the wind."""
+    """Everything a simulated multirotor needs besides the wind and the power model: airframe, autopilot,
+    sensors, physics rate."""
 
     airframe: AirframeParams = field(default_factory=AirframeParams)
     controller: PositionControllerParams = field(default_factory=PositionControllerParams)
     guided: GuidedModeParams = field(default_factory=GuidedModeParams)
-    # The brief (DESIGN.md step 4): 100 Hz physics under 10 Hz setpoints, ten steps per setpoint.
+    # The GNSS receiver's fix noise: what the telemetry's positions carry, and the ground filter's R.
+    gnss: PositionFixNoise = field(default_factory=PositionFixNoise)
+    # docs/design.md (one slot's data path): 100 Hz physics under 10 Hz setpoints, ten steps per setpoint.
     physics_rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
@@ -157,6 +138,7 @@ class MultirotorParams:
             ("airframe", AirframeParams),
             ("controller", PositionControllerParams),
             ("guided", GuidedModeParams),
+            ("gnss", PositionFixNoise),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"MultirotorParams.{name} = {getattr(self, name)!r}: must be a {kind.__name__}")

@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight.checks import require_enum, require_finite, require_nonnegative, require_positive
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
+from uavflight.streams import WorldNormals
 
 _FEET_PER_M = 1.0 / 0.3048
 _KNOT_MPS = 1852.0 / 3600.0
@@ -116,10 +117,13 @@ class WindField:
 
     Usage per block of steps: ``prepare(num_steps)`` draws that block's innovations at once; then
     ``step(k)`` for k = 0 .. num_steps - 1 moves the gusts on and leaves the wind in ``wind_ned_mps``
-    (3, N). Drawing by block or a step at a time gives the same numbers (the generator is read in order).
+    (3, N). Drawing by block or a step at a time gives the same numbers (each generator is read in order).
+    rng: one generator for every vehicle, or WorldNormals, each world's vehicles drawing from their own.
     """
 
-    def __init__(self, num_vehicles: int, params: WindParams, dt_s: float, rng: np.random.Generator) -> None:
+    def __init__(
+        self, num_vehicles: int, params: WindParams, dt_s: float, rng: np.random.Generator | WorldNormals
+    ) -> None:
         if isinstance(num_vehicles, bool) or not isinstance(num_vehicles, int) or num_vehicles < 1:
             raise ValueError(f"num_vehicles = {num_vehicles!r}: must be an integer >= 1")
         real = isinstance(dt_s, int | float) and not isinstance(dt_s, bool)
@@ -130,7 +134,9 @@ class WindField:
         n = num_vehicles
         self.params = params
         self.enabled = params.model is WindModel.MEAN_AND_GUSTS
-        self._rng = rng
+        self._normals = WorldNormals([rng], n) if isinstance(rng, np.random.Generator) else rng
+        if not isinstance(self._normals, WorldNormals) or self._normals.num_vehicles != n:
+            raise ValueError(f"rng = {rng!r}: must be a numpy.random.Generator or WorldNormals of {n} vehicles")
         tau = params.gust_time_constant_ned_s
         self._sigma = params.gust_sigma_ned_mps[:, None]
         self._innovation_sigma = (params.gust_sigma_ned_mps * np.sqrt(-np.expm1(-2.0 * dt_s / tau)))[:, None]
@@ -144,7 +150,8 @@ class WindField:
     def reset(self) -> None:
         """No wind when CALM; otherwise the mean plus gusts drawn from their stationary distribution."""
         if self.enabled:
-            self.gust_ned_mps[:] = self._rng.standard_normal(self.gust_ned_mps.shape) * self._sigma
+            self._normals.fill(self.gust_ned_mps, axis=1)
+            self.gust_ned_mps *= self._sigma
             np.add(self._mean, self.gust_ned_mps, out=self.wind_ned_mps)
         else:
             self.gust_ned_mps.fill(0.0)
@@ -157,7 +164,7 @@ class WindField:
         if self._innovations.shape[0] < num_steps:
             self._innovations = np.empty((num_steps, *self.gust_ned_mps.shape))
         block = self._innovations[:num_steps]
-        self._rng.standard_normal(out=block)
+        self._normals.fill(block, axis=2)
         block *= self._innovation_sigma
 
     def step(self, k: int) -> None:

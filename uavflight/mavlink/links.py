@@ -1,7 +1,7 @@
 """Byte transports for MAVLink: an in-memory pipe (the default in training) and UDP.
 
 A link moves opaque bytes; it knows nothing of MAVLink. Both kinds share one small interface, so the
-endpoint in ``uavflight.mavlink`` runs the same code over either:
+endpoint in ``uavflight.mavlink.endpoint`` runs the same code over either:
 
     send(data: bytes) -> None     queue one chunk (one MAVLink frame) for the other end
     recv() -> bytes               everything that arrived since the last call, b"" if nothing did

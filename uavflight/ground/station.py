@@ -4,7 +4,7 @@ One MAVLink 2 endpoint per UAV link, all as system 255 (the ground station) with
 ids. It sends its own HEARTBEAT (MAV_TYPE_GCS) at the vehicles' heartbeat rate. Setpoints are
 SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with position, velocity and acceleration used
 (``TYPE_MASK_POS_VEL_ACC``). Received LOCAL_POSITION_NED frames are the position fixes the Kalman filter
-(``uavflight.estimation``) fuses; the rest of the telemetry is counted.
+(``uavflight.ground.estimator``) fuses; the rest of the telemetry is counted.
 """
 
 from __future__ import annotations
@@ -15,10 +15,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight import mavlink as mav
-from uavflight.estimation import PositionEstimator
-from uavflight.mavlink_links import Link
-from uavflight.tlog import TlogWriter
+from uavflight.ground.estimator import PositionEstimator
+from uavflight.mavlink.endpoint import LinkStats, MavEndpoint
+from uavflight.mavlink.links import Link
+from uavflight.mavlink.messages import (
+    GROUND_COMPID,
+    GROUND_SYSID,
+    heartbeat_ground,
+    local_position_ned,
+    setpoint_local_ned,
+)
+from uavflight.mavlink.signing import SigningConfig
+from uavflight.mavlink.tlog import TlogWriter
 
 
 @dataclass
@@ -40,17 +48,17 @@ class GroundStation:
         estimator: PositionEstimator,
         *,
         boot_time_us: int,
-        signing: mav.SigningConfig | None = None,
+        signing: SigningConfig | None = None,
         recorder: TlogWriter | None = None,
     ) -> None:
         n = len(links)
         self.num_vehicles = n
         self.sysids = list(sysids)
         self.endpoints = [
-            mav.MavEndpoint(
+            MavEndpoint(
                 link,
-                mav.GROUND_SYSID,
-                mav.GROUND_COMPID,
+                GROUND_SYSID,
+                GROUND_COMPID,
                 signing=None if signing is None else dataclasses.replace(signing, link_id=i % 256),
                 recorder=recorder,
             )
@@ -60,10 +68,10 @@ class GroundStation:
         self.boot_time_us = boot_time_us
         self.counts = GroundCounts(*(np.zeros(n, dtype=np.int64) for _ in range(3)))
         self._setpoints = [
-            mav.setpoint_local_ned(sysid, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for sysid in sysids
+            setpoint_local_ned(sysid, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for sysid in sysids
         ]
-        self._local_type = type(mav.local_position_ned(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
-        self._heartbeat = mav.heartbeat_ground()
+        self._local_type = type(local_position_ned(0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        self._heartbeat = heartbeat_ground()
         self._fix = np.zeros((n, 3))
         self._fix_mask = np.zeros(n, dtype=bool)
         self.last_fix_time_ms = np.full(n, -1, dtype=np.int64)
@@ -78,7 +86,7 @@ class GroundStation:
         boot_ms = (time_us - self.boot_time_us) // 1000
         pos, vel, acc = pos_ned_m.tolist(), vel_ned_mps.tolist(), acc_ned_mps2.tolist()
         for i, endpoint in enumerate(self.endpoints):
-            msg = mav.setpoint_local_ned(self.sysids[i], boot_ms, pos[i], vel[i], acc[i], into=self._setpoints[i])
+            msg = setpoint_local_ned(self.sysids[i], boot_ms, pos[i], vel[i], acc[i], into=self._setpoints[i])
             endpoint.send(msg, time_us)
 
     def receive(self, time_us: int) -> NDArray[np.bool_]:
@@ -108,5 +116,5 @@ class GroundStation:
             self.estimator.update(fix_time_s, mask.copy(), self._fix)
         return mask.copy()
 
-    def link_stats(self) -> list[mav.LinkStats]:
+    def link_stats(self) -> list[LinkStats]:
         return [endpoint.stats for endpoint in self.endpoints]

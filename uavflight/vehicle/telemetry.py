@@ -20,8 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight import mavlink as mav
 from uavflight.frames import GeoHome, ned_to_geodetic
+from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.messages import (
+    attitude,
+    battery_status,
+    global_position_int_geodetic,
+    heartbeat_vehicle,
+    local_position_ned,
+    named_value_float,
+    position_target_local_ned,
+)
 
 #: The streams, in the order they are sent within one telemetry tick.
 STREAMS = ("heartbeat", "local_position", "global_position", "attitude", "battery", "position_target")
@@ -48,11 +57,11 @@ class VehicleState:
 class TelemetryEncoder:
     """Sends the due telemetry streams of N vehicles on their endpoints."""
 
-    def __init__(self, endpoints: list[mav.MavEndpoint], home: GeoHome, boot_time_us: int) -> None:
+    def __init__(self, endpoints: list[MavEndpoint], home: GeoHome, boot_time_us: int) -> None:
         self.endpoints = endpoints
         self.home = home
         self.boot_time_us = boot_time_us
-        self._heartbeat = mav.heartbeat_vehicle()
+        self._heartbeat = heartbeat_vehicle()
         self._cache: dict[str, list] = {}
 
     def _reused(self, name: str, make: Callable[[], object]) -> list:
@@ -75,26 +84,26 @@ class TelemetryEncoder:
         if "local_position" in due or "global_position" in due:
             pos_rows, vel_rows = state.pos_ned_m.tolist(), state.vel_ned_mps.tolist()
             if "local_position" in due:
-                cache = self._reused("local_position", lambda: mav.local_position_ned(0, (0, 0, 0), (0, 0, 0)))
+                cache = self._reused("local_position", lambda: local_position_ned(0, (0, 0, 0), (0, 0, 0)))
                 for i, endpoint in enumerate(endpoints):
-                    endpoint.send(mav.local_position_ned(boot_ms, pos_rows[i], vel_rows[i], into=cache[i]), time_us)
+                    endpoint.send(local_position_ned(boot_ms, pos_rows[i], vel_rows[i], into=cache[i]), time_us)
             if "global_position" in due:
                 lat, lon, alt = (a.tolist() for a in ned_to_geodetic(state.pos_ned_m, self.home))
                 rel = (-state.pos_ned_m[:, 2]).tolist()
                 cache = self._reused(
-                    "global_position", lambda: mav.global_position_int_geodetic(0, 0.0, 0.0, 0.0, 0.0, (0, 0, 0), 0.0)
+                    "global_position", lambda: global_position_int_geodetic(0, 0.0, 0.0, 0.0, 0.0, (0, 0, 0), 0.0)
                 )
                 yaw = state.attitude_rad[:, 2].tolist() if state.attitude_rad is not None else [0.0] * len(endpoints)
                 for i, endpoint in enumerate(endpoints):
-                    msg = mav.global_position_int_geodetic(
+                    msg = global_position_int_geodetic(
                         boot_ms, lat[i], lon[i], alt[i], rel[i], vel_rows[i], yaw[i], into=cache[i]
                     )
                     endpoint.send(msg, time_us)
         if "attitude" in due:
             att, rates = state.attitude_rad.tolist(), state.body_rates_radps.tolist()
-            cache = self._reused("attitude", lambda: mav.attitude(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            cache = self._reused("attitude", lambda: attitude(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
             for i, endpoint in enumerate(endpoints):
-                endpoint.send(mav.attitude(boot_ms, *att[i], *rates[i], into=cache[i]), time_us)
+                endpoint.send(attitude(boot_ms, *att[i], *rates[i], into=cache[i]), time_us)
         if "battery" in due:
             used = state.battery_energy_used_j.tolist()
             volts = state.battery_voltage_v.tolist()
@@ -102,17 +111,17 @@ class TelemetryEncoder:
             remaining = state.battery_remaining_frac.tolist()
             charge = state.battery_charge_used_c.tolist()
             for i, endpoint in enumerate(endpoints):
-                msg = mav.battery_status(used[i], volts[i], current[i], remaining[i], charge_consumed_c=charge[i])
+                msg = battery_status(used[i], volts[i], current[i], remaining[i], charge_consumed_c=charge[i])
                 endpoint.send(msg, time_us)
         if "position_target" in due:
             pos = state.target_pos_ned_m.tolist()
             vel = state.target_vel_ned_mps.tolist()
             acc = state.target_acc_ned_mps2.tolist()
             cache = self._reused(
-                "position_target", lambda: mav.position_target_local_ned(0, (0, 0, 0), (0, 0, 0), (0, 0, 0))
+                "position_target", lambda: position_target_local_ned(0, (0, 0, 0), (0, 0, 0), (0, 0, 0))
             )
             for i, endpoint in enumerate(endpoints):
-                endpoint.send(mav.position_target_local_ned(boot_ms, pos[i], vel[i], acc[i], into=cache[i]), time_us)
+                endpoint.send(position_target_local_ned(boot_ms, pos[i], vel[i], acc[i], into=cache[i]), time_us)
 
     def send_named_values(self, time_us: int, values: dict[str, NDArray]) -> None:
         """NAMED_VALUE_FLOAT per vehicle for each name (at most 10 characters) -> (N,) values."""
@@ -120,4 +129,4 @@ class TelemetryEncoder:
         for name, array in values.items():
             rows = np.asarray(array, dtype=np.float64).tolist()
             for i, endpoint in enumerate(self.endpoints):
-                endpoint.send(mav.named_value_float(boot_ms, name, rows[i]), time_us)
+                endpoint.send(named_value_float(boot_ms, name, rows[i]), time_us)

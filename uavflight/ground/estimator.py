@@ -3,8 +3,9 @@
 Each vehicle has a constant-velocity Kalman filter over (north, east, down) positions and velocities, the
 state ordered by axis, [n, v_n, e, v_e, d, v_d] (filterpy's order_by_dim). The process noise is
 filterpy's discrete white-noise acceleration model (``Q_discrete_white_noise``), with its own
-acceleration sigma horizontally and vertically; the measurement is the position, with the same noise the
-telemetry adds to the true position (``PositionFixNoise``: one default, in one place).
+acceleration sigma horizontally and vertically; the measurement is the position, with the noise of the
+vehicle's GNSS sensor that the telemetry adds to the true position (``uavflight.vehicle.sensors.PositionFixNoise``:
+one default, in one place).
 
 All vehicles share one filter clock: ``update(time_s, mask, fixes)`` predicts every vehicle to time_s and
 then corrects the masked ones with their fix, so vehicles may miss fixes at different times.
@@ -30,7 +31,7 @@ operations; ``covariance`` assembles the (N, 6, 6) matrices. Tests hold it to th
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -40,11 +41,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import block_diag
 
 from uavflight.checks import require_enum, require_positive
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
+from uavflight.vehicle.sensors import PositionFixNoise
 
 _LIMITS = KinematicLimits()
-# CEP (the radius holding half of the fixes) of a circular normal error is sqrt(2 ln 2) sigma per axis.
-_CEP_PER_SIGMA = float(np.sqrt(2.0 * np.log(2.0)))
+_DEFAULT_FIX_NOISE = PositionFixNoise()
 #: Indices of the positions in the filter state [n, v_n, e, v_e, d, v_d].
 POSITION_INDEX = np.array([0, 2, 4])
 VELOCITY_INDEX = np.array([1, 3, 5])
@@ -61,46 +62,10 @@ class EstimatorBackend(Enum):
 
 
 @dataclass(frozen=True)
-class PositionFixNoise:
-    """The noise of a position fix, per axis (m, one sigma)."""
-
-    # Standalone GNSS: u-blox NEO-M8 data sheet (UBX-15031086), horizontal accuracy 2.5 m CEP;
-    # sigma = CEP / sqrt(2 ln 2), about 2.1 m per horizontal axis.
-    horizontal_sigma_m: float = 2.5 / _CEP_PER_SIGMA
-    # Baro-aided altitude: Bosch BMP388 data sheet, relative pressure accuracy +-0.08 hPa (+-0.66 m);
-    # taken as about 1.3 sigma, 0.5 m.
-    vertical_sigma_m: float = 0.5
-
-    def __post_init__(self) -> None:
-        require_positive(self, ("horizontal_sigma_m", "vertical_sigma_m"))
-
-    @property
-    def sigma_ned_m(self) -> NDArray[np.float64]:
-        """(3,) sigma per axis, north, east, down."""
-        return np.array([self.horizontal_sigma_m, self.horizontal_sigma_m, self.vertical_sigma_m])
-
-    @property
-    def covariance_m2(self) -> NDArray[np.float64]:
-        """(3, 3) R, the measurement covariance."""
-        return np.diag(self.sigma_ned_m**2)
-
-
-def draw_position_fix_noise(
-    rng: np.random.Generator, n: int, noise: PositionFixNoise = PositionFixNoise()
-) -> NDArray[np.float64]:
-    """(n, 3) NED position-fix errors for n fixes (what telemetry adds to the true positions)."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
-        raise ValueError(f"n = {n!r}: must be an integer >= 0")
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng = {rng!r}: must be a numpy.random.Generator")
-    return rng.standard_normal((int(n), 3)) * noise.sigma_ned_m
-
-
-@dataclass(frozen=True)
 class EstimatorParams:
-    """Noise and initial uncertainty of the constant-velocity filter."""
+    """Process noise and initial uncertainty of the constant-velocity filter (the measurement noise is the
+    sensor's, ``uavflight.vehicle.sensors.PositionFixNoise``, given to ``PositionEstimator``)."""
 
-    noise: PositionFixNoise = field(default_factory=PositionFixNoise)
     # Discrete white-noise acceleration: Bar-Shalom, Li, Kirubarajan, "Estimation with Applications to
     # Tracking and Navigation" (2001), sec. 6.3.3, choose sigma in [a_M / 2, a_M] for a target that
     # manoeuvres up to a_M; horizontally a_M = a_max (Table I), the lower end because the reference is
@@ -116,8 +81,6 @@ class EstimatorParams:
     backend: EstimatorBackend = EstimatorBackend.BATCHED
 
     def __post_init__(self) -> None:
-        if not isinstance(self.noise, PositionFixNoise):
-            raise ValueError(f"EstimatorParams.noise = {self.noise!r}: must be a PositionFixNoise")
         require_positive(
             self,
             (
@@ -178,17 +141,25 @@ def transition_and_noise_blocks(
 class PositionEstimator:
     """Constant-velocity Kalman filters for N vehicles, in local NED (m, m/s), on one shared clock."""
 
-    def __init__(self, num_vehicles: int, params: EstimatorParams = EstimatorParams()) -> None:
+    def __init__(
+        self,
+        num_vehicles: int,
+        params: EstimatorParams = EstimatorParams(),
+        fix_noise: PositionFixNoise = _DEFAULT_FIX_NOISE,
+    ) -> None:
         if isinstance(num_vehicles, bool) or not isinstance(num_vehicles, int | np.integer):
             raise ValueError(f"num_vehicles = {num_vehicles!r}: must be an integer >= 1")
         if num_vehicles < 1:
             raise ValueError(f"num_vehicles = {num_vehicles!r}: must be an integer >= 1")
         if not isinstance(params, EstimatorParams):
             raise ValueError(f"params = {params!r}: must be an EstimatorParams")
+        if not isinstance(fix_noise, PositionFixNoise):
+            raise ValueError(f"fix_noise = {fix_noise!r}: must be a PositionFixNoise")
         self.num_vehicles = int(num_vehicles)
         self.params = params
-        self._r = params.noise.covariance_m2
-        self._r_axis = params.noise.sigma_ned_m**2  # (3,) R's diagonal
+        self.fix_noise = fix_noise
+        self._r = fix_noise.covariance_m2
+        self._r_axis = fix_noise.sigma_ned_m**2  # (3,) R's diagonal
         n = self.num_vehicles
         # BATCHED, axis-major: x (3 axes, [pos, vel], N) and the covariance blocks' [a, b, c] (3, 3, N).
         self._x = np.zeros((3, 2, n))

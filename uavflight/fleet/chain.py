@@ -1,8 +1,8 @@
-"""The RUCKIG flight chain for one group of n UAVs (a slice of the fleet's worlds), in one process.
+"""The RUCKIG flight chain for one group of n UAVs (a slice of the fleet's worlds), in one process: a fleet backend.
 
-Per slot (DESIGN.md step 4): the planner's jerk-limited reference, sampled at the setpoint rate, goes out
-as SET_POSITION_TARGET_LOCAL_NED over each UAV's MAVLink link; the simulated multirotors parse their
-frames and fly them at the physics rate; their telemetry comes back over the same links at the
+Per slot (docs/design.md, one slot's data path, step 4): the planner's jerk-limited reference, sampled at the
+setpoint rate, goes out as SET_POSITION_TARGET_LOCAL_NED over each UAV's MAVLink link; the simulated multirotors
+parse their frames and fly them at the physics rate; their telemetry comes back over the same links at the
 telemetry rates; the ground parses it and fuses the position fixes in its Kalman filter; the propulsion
 energy integrates P(||v_air||) over the flown samples.
 
@@ -17,15 +17,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight.energy import RotorcraftPowerParams, propulsion_energy_j
-from uavflight.estimation import PositionEstimator
-from uavflight.fence import FenceMode, fence_command, intended_position
+from uavflight.fleet.config import FleetConfig
+from uavflight.fleet.slot_flight import SlotFlight
 from uavflight.frames import ned_to_xyz, xyz_to_ned
-from uavflight.ground import GroundStation
-from uavflight.limits import KinematicLimits
-from uavflight.mavlink_links import MemoryPipe
-from uavflight.profile import JerkLimitedPlanner
-from uavflight.slot_flight import SlotFlight
-from uavflight.tlog import TlogWriter
+from uavflight.ground.estimator import PositionEstimator
+from uavflight.ground.station import GroundStation
+from uavflight.guidance.fence import FenceMode, fence_command, intended_position
+from uavflight.guidance.limits import KinematicLimits
+from uavflight.guidance.planner import JerkLimitedPlanner
+from uavflight.mavlink.links import MemoryPipe
+from uavflight.mavlink.tlog import TlogWriter
 from uavflight.vehicle.dynamics import FlightRecord
 from uavflight.vehicle.multirotor import SimulatedMultirotors
 
@@ -49,10 +50,9 @@ class FlightChain:
         limits: KinematicLimits,
         slot_s: float,
         power: RotorcraftPowerParams,
-        config: object,
+        config: FleetConfig,
         recorder: TlogWriter | None = None,
     ) -> None:
-        # config is a uavflight.fleet.FleetConfig (typed loosely: fleet imports this module).
         self.sysids = list(sysids)
         self.n = len(sysids)
         if self.n % num_uavs:
@@ -70,10 +70,14 @@ class FlightChain:
         self.vehicles: SimulatedMultirotors | None = None
         self.ground: GroundStation | None = None
         self._pipes: list[MemoryPipe] = []
+        self._pending: NDArray | None = None
 
     # -- episode ---------------------------------------------------------------------------------------
-    def reset(self, uav_xy_m: NDArray, seed: np.random.SeedSequence) -> None:
-        """UAVs at rest at uav_xy_m (n, 2), at the flight altitude, fresh links, time 0."""
+    def reset(
+        self, uav_xy_m: NDArray, seeds: tuple[np.random.SeedSequence, ...]
+    ) -> tuple[tuple[NDArray, NDArray], tuple[NDArray, NDArray]]:
+        """UAVs at rest at uav_xy_m (n, 2), at the flight altitude, fresh links, time 0; the true and known
+        (position, velocity) states, MEC frame. seeds: one per world of the chain's, in order."""
         cfg = self.config
         self.close()
         self._pipes = [MemoryPipe() for _ in range(self.n)]
@@ -83,18 +87,17 @@ class FlightChain:
             self.sysids,
             params=cfg.vehicle,
             wind=cfg.wind,
-            fix_noise=cfg.estimator.noise,
             battery=cfg.battery,
             power=self.power,
             home=cfg.home,
             boot_time_us=cfg.start_time_us,
-            seed=seed,
+            seed=seeds,
             signing=signing,
         )
         self.ground = GroundStation(
             [p.ground for p in self._pipes],
             self.sysids,
-            PositionEstimator(self.n, cfg.estimator),
+            PositionEstimator(self.n, cfg.estimator, cfg.vehicle.gnss),
             boot_time_us=cfg.start_time_us,
             signing=signing,
             recorder=self.recorder,
@@ -106,6 +109,7 @@ class FlightChain:
         self._step = 0
         self._next_due_us = dict.fromkeys(self._periods_us, 0)
         self._telemetry_at(0)
+        return self.true_state_xyz(), self.known_state_xyz()
 
     # -- state -----------------------------------------------------------------------------------------
     def true_state_xyz(self) -> tuple[NDArray, NDArray]:
@@ -120,6 +124,16 @@ class FlightChain:
         return self.config.start_time_us + self._step * self._dt_us
 
     # -- one slot --------------------------------------------------------------------------------------
+    def begin_step(self, accel_cmd_xy_mps2: NDArray) -> None:
+        """Take the slot's commands (n, 2); the chain flies them in finish_step, in this process."""
+        self._pending = accel_cmd_xy_mps2
+
+    def finish_step(self) -> SlotFlight:
+        pending, self._pending = self._pending, None
+        if pending is None:
+            raise RuntimeError("no slot in flight: call begin_step() first")
+        return self.step(pending)
+
     def step(self, accel_cmd_xy_mps2: NDArray) -> SlotFlight:
         """Fly one slot from commands (n, 2) m/s^2 (checked by the caller); its worlds' SlotFlight."""
         ref_pos, ref_vel, ref_acc = self.planner.state

@@ -53,7 +53,7 @@ import numpy as np
 import ruckig
 from numpy.typing import ArrayLike, NDArray
 
-from uavflight.limits import KinematicLimits
+from uavflight.guidance.limits import KinematicLimits
 
 #: Relative slack on v_max for the admissible set and for accepting a plan. ruckig and the frame rotation
 #: round at ~1e-15; staying a thousand times below the validator's default slack (1e-9) means rounding

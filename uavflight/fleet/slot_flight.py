@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight.profile import SlotReference
+from uavflight.guidance.planner import SlotReference
 
 
 @dataclass(frozen=True)
@@ -22,7 +22,7 @@ class SlotFlight:
     flown_pos_xyz_m, flown_vel_xyz_mps (B, M, T, 3). reference: the slot's jerk-limited reference (RUCKIG
     only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
     would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
-    what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.fence).
+    what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.guidance.fence).
     """
 
     pos_xyz_m: NDArray[np.float64]

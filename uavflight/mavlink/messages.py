@@ -1,93 +1,30 @@
-"""MAVLink 2 between the ground side and the simulated vehicles, every byte through pymavlink.
+"""MAVLink 2 messages of the chain: named constants, SET_POSITION_TARGET type masks, builders and decoders.
 
-What is here:
-  * named constants: system and component ids, SET_POSITION_TARGET type masks, MAV_FRAME_LOCAL_NED;
-  * message builders that take SI numbers in the local NED frame (``pos_ned_m``: north, east, down)
-    and return pymavlink message objects in MAVLink's own units, refusing with a ValueError that
-    names the field any value that does not fit it (nothing is clamped);
-  * decoders, the plain attribute reads that turn received messages back into SI tuples;
-  * ``MavEndpoint``: one MAVLink 2 speaker (one pymavlink ``MAVLink`` instance, reused for every frame)
-    on one link, with optional signing and an optional tlog recorder;
-  * ``SigningConfig``: MAVLink 2 message signing (pymavlink's implementation), keyed from a file.
-
-The byte transports live in ``uavflight.mavlink_links`` (MemoryPipe, UdpLink, ByteStream) and the tlog in
-``uavflight.tlog`` (TlogWriter, read_tlog); both are re-exported here.
+Builders take SI numbers in the local NED frame (``pos_ned_m``: north, east, down) and return pymavlink message
+objects in MAVLink's own units, refusing with a ValueError that names the field any value that does not fit it
+(nothing is clamped); decoders are the plain attribute reads that turn received messages back into SI tuples.
+Every byte is pymavlink's: the endpoint (``uavflight.mavlink.endpoint``) packs and parses these objects.
 
 Units on the wire, as MAVLink defines them: ms (time_boot_ms), m, m/s, m/s/s and rad, rad/s in the float
 messages; degE7 (degrees times 1e7), mm, cm/s and cdeg (centidegrees) in GLOBAL_POSITION_INT; mV, cA
 (centiamperes), mAh, hJ (hectojoules) and % in BATTERY_STATUS. Integer fields are rounded to nearest.
 
-Time: ``time_us`` arguments are microseconds since the Unix epoch on the simulated clock (the tlog's
-timestamp convention); signing derives its timestamp (10 us units since 2015-01-01) from them, so two
-runs of one seed produce byte-identical signed logs. ``time_boot_ms`` is the vehicle's boot clock.
-
-Speed: a builder costs about one pymavlink message constructor (or none, with ``into=``, which
-updates a message made earlier by the same builder and is safe because ``send`` packs it at once);
-``send`` is ``MAVLink.send``; ``poll`` is one ``MAVLink.parse_buffer`` over everything pending, or over a
-MemoryPipe, whose chunks are whole frames, ``MAVLink.decode`` of each (``_decode_whole_frames``). Vectors
-are read by unpacking, so pass Python sequences (rows of ``ndarray.tolist()`` of a whole batch, not
-rows of an ndarray, whose unpacking costs more than the checks).
+Speed: a builder costs about one pymavlink message constructor (or none, with ``into=``, which updates a message
+made earlier by the same builder and is safe because ``send`` packs it at once). Vectors are read by unpacking,
+so pass Python sequences (rows of ``ndarray.tolist()`` of a whole batch, not rows of an ndarray, whose unpacking
+costs more than the checks).
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
 import struct
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 # ArduPilot's dialect: a superset of common.xml that also names the ArduCopter flight modes.
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from uavflight.checks import require_int_at_least
 from uavflight.frames import GeoHome, ned_to_geodetic
-from uavflight.mavlink_links import ByteStream, Link, MemoryEnd, MemoryPipe, UdpLink
-from uavflight.tlog import TlogWriter, read_tlog
-
-__all__ = [
-    "COPTER_MODE_GUIDED",
-    "GROUND_COMPID",
-    "GROUND_SYSID",
-    "MAV_FRAME_LOCAL_NED",
-    "SIGNING_EPOCH_UNIX_US",
-    "TYPE_MASK_POS_ONLY",
-    "TYPE_MASK_POS_VEL",
-    "TYPE_MASK_POS_VEL_ACC",
-    "TYPE_MASK_VEL_ONLY",
-    "VEHICLE_COMPID",
-    "ByteStream",
-    "Link",
-    "LinkStats",
-    "MavEndpoint",
-    "MemoryEnd",
-    "MemoryPipe",
-    "SigningConfig",
-    "TlogWriter",
-    "UdpLink",
-    "addressed_to",
-    "attitude",
-    "attitude_from_msg",
-    "battery_from_msg",
-    "battery_status",
-    "global_position_from_msg",
-    "global_position_int",
-    "global_position_int_geodetic",
-    "heartbeat_from_msg",
-    "heartbeat_ground",
-    "heartbeat_vehicle",
-    "local_position_from_msg",
-    "local_position_ned",
-    "mavlink2",
-    "named_value_float",
-    "named_value_from_msg",
-    "position_target_from_msg",
-    "position_target_local_ned",
-    "read_tlog",
-    "setpoint_from_msg",
-    "setpoint_local_ned",
-]
 
 # --------------------------------------------------------------------------------------------------
 # Constants
@@ -126,8 +63,6 @@ _TYPE_MASK_ALL_BITS = (
 )
 
 #: 2015-01-01T00:00:00Z in Unix microseconds: the zero of MAVLink 2 signing timestamps.
-SIGNING_EPOCH_UNIX_US = 1_420_070_400 * 1_000_000
-_SIGNING_TICK_US = 10
 
 _F32_MAX = 3.4028234663852886e38
 _U8_MAX = 0xFF
@@ -146,350 +81,8 @@ _AttitudeMsg = mavlink2.MAVLink_attitude_message
 _BatteryMsg = mavlink2.MAVLink_battery_status_message
 _HeartbeatMsg = mavlink2.MAVLink_heartbeat_message
 _NamedValueFloatMsg = mavlink2.MAVLink_named_value_float_message
-_BadData = mavlink2.MAVLink_bad_data
-_Unknown = mavlink2.MAVLink_unknown
-# pymavlink's MAVLink_bad_data reasons that are not malformed frames.
-_REASON_BAD_PREFIX = "Bad prefix"
-_REASON_BAD_SIGNATURE = "Invalid signature"
-_PACK_ERRORS = (struct.error, OverflowError, TypeError, AttributeError)
-_V2_FRAME_OVERHEAD = mavlink2.HEADER_LEN_V2 + 2  # header and checksum around the payload
-
-# --------------------------------------------------------------------------------------------------
-# Signing
-
-
-@dataclass(frozen=True)
-class SigningConfig:
-    """MAVLink 2 signing on one endpoint.
-
-    secret_key: the 32-byte shared key (never printed: it is left out of repr and of error messages).
-    link_id: the signature's link id (0..255). A receiver keeps one timestamp stream per (link_id,
-        sysid, compid) and rejects a timestamp that does not increase, so endpoints that share sysid and
-        compid (the ground side's one per UAV link) need distinct link ids wherever one receiver sees
-        several of them (a signed tlog of the whole fleet read back with read_tlog(signing=...)).
-    allow_unsigned: accept frames that fail the signature check instead of rejecting them (pymavlink's
-        allow_unsigned_callback); wrongly signed frames are still rejected, see MavEndpoint.poll.
-    """
-
-    secret_key: bytes = field(repr=False)
-    link_id: int = 0
-    allow_unsigned: bool = False
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.secret_key, bytes) or len(self.secret_key) != 32:
-            size = len(self.secret_key) if isinstance(self.secret_key, bytes | bytearray) else None
-            raise ValueError(
-                f"SigningConfig.secret_key: must be 32 bytes, got {type(self.secret_key).__name__}"
-                + (f" of {size} bytes" if size is not None else "")
-            )
-        require_int_at_least(self, "link_id", 0)
-        if self.link_id > _U8_MAX:
-            raise ValueError(f"SigningConfig.link_id = {self.link_id!r}: must be <= 255")
-        if not isinstance(self.allow_unsigned, bool):
-            raise ValueError(f"SigningConfig.allow_unsigned = {self.allow_unsigned!r}: must be True or False")
-
-    @classmethod
-    def from_passphrase(
-        cls, passphrase: str, *, link_id: int = 0, allow_unsigned: bool = False
-    ) -> SigningConfig:
-        """The key MAVProxy's ``signing setup PASSPHRASE`` makes: SHA-256 of the ASCII passphrase."""
-        if not isinstance(passphrase, str) or not passphrase:
-            raise ValueError("signing passphrase: must be a non-empty string")
-        if not passphrase.isascii() or any(c.isspace() for c in passphrase):
-            raise ValueError("signing passphrase: must be ASCII without spaces (one MAVProxy command word)")
-        return cls(hashlib.sha256(passphrase.encode("ascii")).digest(), link_id, allow_unsigned)
-
-    @classmethod
-    def from_key_file(
-        cls, path: str | Path, *, link_id: int = 0, allow_unsigned: bool = False
-    ) -> SigningConfig:
-        """Read a key file: one line holding a passphrase (ASCII, no spaces; a final newline is allowed).
-
-        The key is SHA-256 of the passphrase, as MAVProxy's ``signing setup`` computes it, so a vehicle
-        or ground station set up in MAVProxy with the same passphrase verifies these frames.
-        """
-        path = Path(path)
-        raw = path.read_bytes()
-        text = raw[:-1] if raw.endswith(b"\n") else raw
-        text = text[:-1] if text.endswith(b"\r") else text
-        if b"\n" in text or b"\r" in text:
-            raise ValueError(f"signing key file {path}: must hold one line (the passphrase)")
-        try:
-            passphrase = text.decode("ascii")
-        except UnicodeDecodeError:
-            raise ValueError(f"signing key file {path}: the passphrase must be ASCII") from None
-        try:
-            return cls.from_passphrase(passphrase, link_id=link_id, allow_unsigned=allow_unsigned)
-        except ValueError as exc:
-            raise ValueError(f"signing key file {path}: {exc}") from None
-
-
-def _accept_failed_signature(mav: Any, msg_id: int) -> bool:
-    return True
-
-
-# --------------------------------------------------------------------------------------------------
-# The endpoint
-
-
-@dataclass(frozen=True)
-class LinkStats:
-    """Counters of one endpoint (a snapshot; ``MavEndpoint.stats`` makes a new one per read).
-
-    frames_ok: good frames returned by poll. frames_bad: frames with a bad CRC, a bad length or flags,
-    or a message id unknown to the dialect. junk_bytes: bytes skipped because they start no frame.
-    frames_unsigned_rejected / frames_bad_signature: frames refused by signing (no signature; a wrong
-    key, a replayed or stale timestamp). frames_unsigned_accepted: unsigned frames let through by
-    allow_unsigned.
-    """
-
-    frames_sent: int = 0
-    bytes_sent: int = 0
-    frames_ok: int = 0
-    bytes_received: int = 0
-    frames_bad: int = 0
-    junk_bytes: int = 0
-    frames_unsigned_rejected: int = 0
-    frames_bad_signature: int = 0
-    frames_unsigned_accepted: int = 0
-
-
-class _LinkWriter:
-    """The ``file`` pymavlink's MAVLink.send writes to: the link, and the tlog when one is set."""
-
-    __slots__ = ("recorder", "time_us", "write")
-
-    def __init__(self, link: Link, recorder: TlogWriter | None) -> None:
-        self.recorder = recorder
-        self.time_us = 0
-        if recorder is None:
-            self.write = link.send
-        else:
-            send = link.send
-
-            def write(frame: bytes) -> None:
-                send(frame)
-                recorder.append(self.time_us, frame)
-
-            self.write = write
-
-
-class MavEndpoint:
-    """One MAVLink 2 speaker (sysid, compid) on one link.
-
-    send packs a message with pymavlink (MAVLink 2, signed when signing is set), writes the frame to
-    the link and, with a recorder, to the tlog. poll parses every pending byte and returns the good
-    messages; bad input never raises, it is counted in ``stats``. With a recorder, received frames are
-    logged too, so ground endpoints that share one TlogWriter log both directions of every link (give
-    the vehicles no recorder, or each frame is logged twice).
-    """
-
-    def __init__(
-        self,
-        link: Link,
-        sysid: int,
-        compid: int,
-        *,
-        signing: SigningConfig | None = None,
-        recorder: TlogWriter | None = None,
-    ) -> None:
-        for name, value in (("sysid", sysid), ("compid", compid)):
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= _U8_MAX:
-                raise ValueError(f"MavEndpoint {name} = {value!r}: must be an integer in [1, 255]")
-        if not (callable(getattr(link, "send", None)) and callable(getattr(link, "recv", None))):
-            raise ValueError(f"MavEndpoint link {link!r}: must have send(bytes) and recv() -> bytes")
-        if signing is not None and not isinstance(signing, SigningConfig):
-            raise ValueError(f"MavEndpoint signing = {signing!r}: must be a SigningConfig or None")
-        if recorder is not None and not isinstance(recorder, TlogWriter):
-            raise ValueError(f"MavEndpoint recorder = {recorder!r}: must be a TlogWriter or None")
-        self.link = link
-        self.sysid = sysid
-        self.compid = compid
-        self.signing = signing
-        self.recorder = recorder
-        self._writer = _LinkWriter(link, recorder)
-        mav = mavlink2.MAVLink(self._writer, srcSystem=sysid, srcComponent=compid)
-        # Bad input becomes MAVLink_bad_data messages instead of a MAVError that would lose the rest of
-        # the batch; on good frames it costs nothing (measured).
-        mav.robust_parsing = True
-        if signing is not None:
-            mav.signing.secret_key = signing.secret_key
-            mav.signing.link_id = signing.link_id
-            mav.signing.sign_outgoing = True
-            if signing.allow_unsigned:
-                mav.signing.allow_unsigned_callback = _accept_failed_signature
-        self.mav = mav
-        self._recv = link.recv
-        self._recv_chunks = getattr(link, "recv_chunks", None)
-        self._frames_ok = 0
-        self._frames_bad = 0
-        self._junk_bytes = 0
-        self._unsigned_rejected = 0
-        self._bad_signature = 0
-        self._unsigned_accepted = 0
-
-    @property
-    def stats(self) -> LinkStats:
-        """A snapshot of the counters."""
-        mav = self.mav
-        return LinkStats(
-            frames_sent=mav.total_packets_sent,
-            bytes_sent=mav.total_bytes_sent,
-            frames_ok=self._frames_ok,
-            bytes_received=mav.total_bytes_received,
-            frames_bad=self._frames_bad,
-            junk_bytes=self._junk_bytes,
-            frames_unsigned_rejected=self._unsigned_rejected,
-            frames_bad_signature=self._bad_signature,
-            frames_unsigned_accepted=self._unsigned_accepted,
-        )
-
-    def send(self, msg: Any, time_us: int) -> None:
-        """Pack ``msg`` (a pymavlink message) as MAVLink 2 and send it; ``time_us`` stamps the tlog record
-        and the signature (microseconds since the Unix epoch on the simulated clock)."""
-        if type(time_us) is not int or time_us < 0:
-            time_us = _checked_time_us(time_us)
-        mav = self.mav
-        if self.signing is not None:
-            stamp = (time_us - SIGNING_EPOCH_UNIX_US) // _SIGNING_TICK_US
-            if stamp < 0:
-                raise ValueError(f"send time_us = {time_us}: signing needs a time after 2015-01-01 (Unix us)")
-            # Several frames in one microsecond: pymavlink adds one tick per signed frame, keep its lead.
-            if stamp > mav.signing.timestamp:
-                mav.signing.timestamp = stamp
-        self._writer.time_us = time_us
-        try:
-            mav.send(msg)
-        except _PACK_ERRORS as exc:
-            # what struct and pymavlink raise for a field that does not fit; errors of the link pass
-            raise _pack_error(msg, exc) from exc
-
-    def poll(self, time_us: int | None = None) -> list:
-        """Parse everything pending on the link; return the good messages in arrival order.
-
-        ``time_us`` (required with a recorder) stamps the logged frames and, with signing, advances this
-        endpoint's signing clock, against which pymavlink rejects streams that start over a minute late.
-        Never raises on bad bytes: they are counted in ``stats``. A frame cut at the end of the pending
-        bytes waits inside pymavlink for the rest.
-        """
-        if time_us is not None:
-            if type(time_us) is not int or time_us < 0:
-                time_us = _checked_time_us(time_us)
-            if self.signing is not None:
-                stamp = (time_us - SIGNING_EPOCH_UNIX_US) // _SIGNING_TICK_US
-                if stamp > self.mav.signing.timestamp:
-                    self.mav.signing.timestamp = stamp
-        elif self.recorder is not None:
-            raise ValueError("MavEndpoint.poll: time_us is required when a recorder is set")
-        if self._recv_chunks is not None:
-            msgs = _decode_whole_frames(self.mav, self._recv_chunks())
-        else:
-            data = self._recv()
-            msgs = self.mav.parse_buffer(data) if data else None
-        if not msgs:
-            return []
-        good = []
-        for m in msgs:
-            cls = type(m)
-            if cls is _BadData:
-                self._count_bad(m)
-            elif cls is _Unknown:
-                self._frames_bad += 1
-            else:
-                good.append(m)
-        if self.signing is not None and self.signing.allow_unsigned:
-            good = self._screen_unsigned(good)
-        self._frames_ok += len(good)
-        recorder = self.recorder
-        if recorder is not None:
-            for m in good:
-                recorder.append(time_us, m.get_msgbuf())  # type: ignore[arg-type]
-        return good
-
-    def _count_bad(self, m: Any) -> None:
-        reason = m.reason
-        if reason == _REASON_BAD_PREFIX:
-            self._junk_bytes += len(m.data)
-        elif reason == _REASON_BAD_SIGNATURE:
-            if _flagged_signed(m.data):
-                self._bad_signature += 1
-            else:
-                self._unsigned_rejected += 1
-        else:
-            self._frames_bad += 1
-
-    def _screen_unsigned(self, good: list) -> list:
-        # pymavlink's allow_unsigned_callback also lets wrongly signed frames through; drop those.
-        kept = []
-        for m in good:
-            if not m.get_signed():
-                if _flagged_signed(m.get_msgbuf()):
-                    self._bad_signature += 1
-                    continue
-                self._unsigned_accepted += 1
-            kept.append(m)
-        return kept
-
-
-def _decode_whole_frames(mav: Any, chunks: list[bytes]) -> list:
-    """The messages, and the counters, that pymavlink's parse_buffer gives these chunks one at a time,
-    for chunks that are mostly one whole frame each (a MemoryPipe's). Such a chunk goes straight to
-    MAVLink.decode, with the bookkeeping and the robust-parsing outcome that MAVLink.parse_char gives
-    it, which skips the byte-stream parser's 7 us a frame (a third of a frame's parse). Any other chunk,
-    or any chunk while pymavlink holds the start of a frame, goes through parse_buffer itself. A test
-    holds the two to the same messages and counters on random mixes of good, signed, corrupt, cut and
-    junk chunks."""
-    out: list = []
-    for chunk in chunks:
-        n = len(chunk)
-        whole = (
-            n >= _V2_FRAME_OVERHEAD
-            and chunk[0] == mavlink2.PROTOCOL_MARKER_V2
-            and chunk[2] & ~mavlink2.MAVLINK_IFLAG_SIGNED == 0
-            and n == chunk[1] + _V2_FRAME_OVERHEAD + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if chunk[2] else 0)
-        )
-        if not whole or mav.buf_len() != 0:
-            got = mav.parse_buffer(chunk)
-            if got:
-                out.extend(got)
-            continue
-        # What parse_char and its __parse_char_legacy do with one whole frame in an empty buffer.
-        mav.total_bytes_received += n
-        mav.have_prefix_error = False
-        mav.expected_length = _V2_FRAME_OVERHEAD
-        frame = bytearray(chunk)
-        try:
-            m = mav.decode(frame)
-        except mavlink2.MAVError as reason:
-            m = _BadData(frame, reason.message)
-            mav.total_receive_errors += 1
-        mav.total_packets_received += 1
-        out.append(m)
-    return out
-
-
-def _flagged_signed(frame: bytes | bytearray) -> bool:
-    return (
-        len(frame) > 2
-        and frame[0] == mavlink2.PROTOCOL_MARKER_V2
-        and bool(frame[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
-    )
-
-
-def _checked_time_us(time_us: Any) -> int:
-    if isinstance(time_us, bool) or not hasattr(time_us, "__index__"):
-        raise ValueError(f"time_us = {time_us!r}: must be an integer count of microseconds")
-    value = int(time_us)
-    if value < 0:
-        raise ValueError(f"time_us = {value}: must be >= 0")
-    return value
-
-
-def addressed_to(msg: Any, sysid: int) -> bool:
-    """Whether a received message is for system ``sysid``: its target_system is sysid or 0 (broadcast, as
-    MAVLink routing defines it); messages without a target_system are for everyone."""
-    target = getattr(msg, "target_system", 0)
-    return target == 0 or target == sysid
+#: What struct and pymavlink raise when a field does not fit its MAVLink type.
+PACK_ERRORS = (struct.error, OverflowError, TypeError, AttributeError)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -1025,7 +618,7 @@ def _cell_voltages_mv(msg_name: str, voltage_v: float) -> list[int]:
     return cells
 
 
-def _pack_error(msg: Any, exc: Exception) -> ValueError:
+def pack_error(msg: Any, exc: Exception) -> ValueError:
     """Name the field that pymavlink could not pack (a message built outside these builders)."""
     msg_name = msg.get_type() if hasattr(msg, "get_type") else type(msg).__name__
     for field_name, field_type in zip(

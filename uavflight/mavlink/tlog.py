@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
-# The same dialect as uavflight.mavlink: ArduPilot's, a superset of common.xml.
+# The same dialect as uavflight.mavlink.messages: ArduPilot's, a superset of common.xml.
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uavflight.atomic import open_atomic
 
 if TYPE_CHECKING:
-    from uavflight.mavlink import SigningConfig
+    from uavflight.mavlink.signing import SigningConfig
 
 _TIMESTAMP = struct.Struct(">Q")
 _TIMESTAMP_BYTES = _TIMESTAMP.size

@@ -29,14 +29,15 @@ class KinematicLimits:
     accel_max_mps2: float = 5.0  # a_max, Table I (norm)
     # j_max is not in the paper; 5 m/s^3 is ArduPilot's horizontal jerk default (PSC_JERK_XY).
     jerk_max_mps3: float = 5.0
-    separation_min_m: float = 50.0  # d_min, MODEL.md fill-in (UAV safe separation)
+    separation_min_m: float = 50.0  # d_min, docs/model.md fill-in (UAV safe separation)
     region_size_m: float = 1000.0  # X, Table I
     altitude_m: float = 200.0  # H, Table I
     # How far the flown altitude may stray from H. The vehicle holds H to under a centimetre; what a
     # validator reads is telemetry with the vertical fix noise (sigma 0.5 m), and 6 sigma keeps that
     # noise alone from ever tripping it.
     altitude_tolerance_m: float = 3.0
-    # How far the flown horizontal position may stray from its reference (README gives the measured p95, max).
+    # How far the flown horizontal position may stray from its reference (docs/performance.md: the measured
+    # p95 and max).
     tracking_tolerance_m: float = 3.0
 
     def __post_init__(self) -> None:

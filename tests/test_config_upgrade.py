@@ -1,0 +1,66 @@
+"""Configs written before the flight layer's restructuring (tests/data/config_bec1b9f.json: rl.train's default
+TrainConfig as commit bec1b9f wrote it) read into today's layout, or are refused by name."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+
+from mec import inspect
+from mec.config_upgrade import upgrade_train_document
+from rl.config import TrainConfig
+
+OLD = Path(__file__).parent / "data" / "config_bec1b9f.json"
+
+
+def _old() -> dict:
+    return json.loads(OLD.read_text())
+
+
+def test_an_old_default_config_is_todays_default(tmp_path: Path) -> None:
+    assert TrainConfig.from_file(OLD) == TrainConfig()
+    assert TrainConfig.from_json(OLD.read_text()) == TrainConfig()
+    # --config in every CLI reads it too (mec.cli.load_config).
+    args = inspect.build_parser().parse_args(["--config", str(OLD)])
+    assert inspect.params_from_args(args) == TrainConfig().env.params
+
+
+def test_moved_values_land_in_their_new_place() -> None:
+    old = _old()
+    old["env"]["fleet"]["vehicle"]["airframe"]["mass_kg"] = 3.0
+    old["env"]["fleet"]["estimator"]["noise"]["horizontal_sigma_m"] = 5.0
+    before = copy.deepcopy(old)
+    config = TrainConfig.from_json(json.dumps(old))
+    assert config.env.params.power.mass_kg == 3.0
+    assert config.env.fleet.vehicle.gnss.horizontal_sigma_m == 5.0
+    assert old == before  # the input is not changed in place
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "named"),
+    [
+        ("air_density_kgpm3", 1.0, "env.fleet.vehicle.airframe.air_density_kgpm3"),
+        ("fuselage_drag_area_m2", 0.02, "env.fleet.vehicle.airframe.fuselage_drag_area_m2"),
+    ],
+)
+def test_values_that_no_longer_fit_are_refused_by_name(field: str, value: float, named: str) -> None:
+    old = _old()
+    old["env"]["fleet"]["vehicle"]["airframe"][field] = value
+    with pytest.raises(ValueError, match=named.replace(".", r"\.")) as info:
+        TrainConfig.from_json(json.dumps(old), "run/config.json")
+    assert "run/config.json" in str(info.value) and "env.params.power" in str(info.value)
+
+
+def test_both_noise_places_given_is_refused() -> None:
+    old = _old()
+    old["env"]["fleet"]["vehicle"]["gnss"] = old["env"]["fleet"]["estimator"]["noise"]
+    with pytest.raises(ValueError, match="both given"):
+        upgrade_train_document(old, "x")
+
+
+def test_todays_layout_passes_unchanged() -> None:
+    today = json.loads(TrainConfig().to_json())
+    assert upgrade_train_document(today, "x") is today
