@@ -20,22 +20,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from uavflight.mavlink.messages import MAV_FRAME_LOCAL_NED, mavlink2
+from uavflight.mavlink.messages import IGNORE_ACC, IGNORE_VEL, MAV_FRAME_LOCAL_NED
 from uavflight.mavlink.signing import SigningConfig
 from uavflight.mavlink.tlog import read_tlog
 
 _SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
 _FIX = "LOCAL_POSITION_NED"
-_IGNORE_VEL = (
-    mavlink2.POSITION_TARGET_TYPEMASK_VX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-)
-_IGNORE_ACC = (
-    mavlink2.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AY_IGNORE
-    | mavlink2.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-)
 
 
 @dataclass(frozen=True)
@@ -53,11 +43,11 @@ class SetpointTrack:
     @property
     def velocity_used(self) -> bool:
         """Whether every setpoint carries a velocity that the vehicle uses (its mask does not ignore it)."""
-        return bool(np.all(self.type_mask & _IGNORE_VEL == 0))
+        return bool(np.all(self.type_mask & IGNORE_VEL == 0))
 
     @property
     def acceleration_used(self) -> bool:
-        return bool(np.all(self.type_mask & _IGNORE_ACC == 0))
+        return bool(np.all(self.type_mask & IGNORE_ACC == 0))
 
 
 @dataclass(frozen=True)
