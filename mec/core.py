@@ -39,11 +39,12 @@ from mec.channel import ChannelDraws, ChannelState, channel_state_from_draws
 from mec.episode_stats import EpisodeSummary, EpisodeTotals, SlotInfo, build_slot_info
 from mec.outcome import SlotDecisions, evaluate_slot
 from mec.params import SystemParams
+from mec.partition import PartitionRule, planned_partition
 from mec.rewards import compute_rewards
 from mec.scenario import draw_positions
 from mec.streams import WorldRngs, fill_normal, fill_uniform, fleet_seeds, mec_generators
 from mec.tasks import TaskBatch, tasks_from_uniforms
-from uavflight.checks import require_int_at_least
+from uavflight.checks import require_enum, require_int_at_least
 from uavflight.fleet.config import FleetConfig, FlightMode
 from uavflight.fleet.fleet import Fleet
 from uavflight.mavlink.tlog import TlogWriter
@@ -58,12 +59,15 @@ class EnvConfig:
 
     params: SystemParams = field(default_factory=SystemParams)
     fleet: FleetConfig = field(default_factory=FleetConfig)
+    # Who sets rho: the UEs' actions (the paper's agents), or the convex step (the DRL+CVX benchmark).
+    partition: PartitionRule = PartitionRule.LEARNED
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, SystemParams):
             raise ValueError(f"EnvConfig.params must be a SystemParams, got {self.params!r}")
         if not isinstance(self.fleet, FleetConfig):
             raise ValueError(f"EnvConfig.fleet must be a FleetConfig, got {self.fleet!r}")
+        require_enum(self, "partition", PartitionRule)
 
     @property
     def flight(self) -> FlightMode:
@@ -397,13 +401,25 @@ class MecCore:
 
     # -- actions ---------------------------------------------------------------------------------------
     def act_ues(self, actions: NDArray) -> None:
-        """actions: (B, K, M + 1) in [0, 1] (clipped and counted if outside; NaN or inf raise)."""
+        """actions: (B, K, M + 1) in [0, 1] (clipped and counted if outside; NaN or inf raise).
+
+        With the convex partition (EnvConfig.partition) the rho component is ignored: the UAVs observe the
+        convex step's rho with every UAV at its full CPU split equally (the heuristic's plan), and the slot
+        is played with the convex step's rho on the CPU the UAVs then give (act_uavs).
+        """
         self._require(Phase.UES)
         b, k = self.num_worlds, self.params.num_ues
         clipped, self._ue_clipped = check_and_clip(actions, (b, k, self.layout.ue_action_dim), "ue")
         decisions = self.codec.decode_ue(clipped)
         self.association, self.rho = decisions.association, decisions.rho
+        if self.config.partition is PartitionRule.CONVEX:
+            m = self.params.num_uavs
+            self.rho = self._convex_rho(np.ones((b, m)), np.ones((b, m, k)))
         self.phase = Phase.UAVS
+
+    def _convex_rho(self, cpu_share: NDArray, cpu_split: NDArray) -> NDArray[np.float64]:
+        """The convex step's rho for this slot's association and the given CPU (mec.partition)."""
+        return planned_partition(self.params, self.channel, self.tasks, self.association, cpu_share, cpu_split)
 
     def act_uavs(self, actions: NDArray) -> StepResult:
         """actions: (B, M, 3 + K) in [0, 1]. Finishes the slot and returns its result."""
@@ -413,6 +429,8 @@ class MecCore:
         clipped, uav_clipped = check_and_clip(actions, (b, m, self.layout.uav_action_dim), "uav")
         commands = self.codec.decode_uav(clipped)
         accel_xy = commands.accel_xy_mps2
+        if self.config.partition is PartitionRule.CONVEX:
+            self.rho = self._convex_rho(commands.cpu_share, commands.cpu_split)
         decisions = SlotDecisions(self.association, self.rho, commands.cpu_share, commands.cpu_split)
         channel = self.channel
         next_draws = self._draws  # None in the episode's last slot

@@ -13,6 +13,8 @@ Observation spaces (float32, normalised; see ``mec.spaces`` for the exact layout
 
 Action spaces (Box [0, 1], float32)
     UE: M + 1 (association scores, argmax picks; then the partition, mapped to rho_hat in [-eps, 1]).
+        With config.partition = convex (the DRL+CVX benchmark) the partition component is ignored: the
+        environment sets rho by the convex step (mec.partition.planned_partition).
     UAV: 3 + K (||a|| / a_max, heading / 2 pi, CPU share in use, K split weights).
     An action outside [0, 1] is clipped and counted in the agent's info ``actions_clipped``; a NaN or
     infinite action raises ValueError naming the agent.

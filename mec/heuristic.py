@@ -19,10 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.channel import ChannelState, EstimatedCsi
-from mec.computing import uav_frequencies_hz
-from mec.outcome import SlotDecisions, worst_case_rates
+from mec.outcome import SlotDecisions
 from mec.params import SystemParams
-from mec.partition import optimal_partition
+from mec.partition import planned_partition
 from mec.tasks import KnownTasks, TaskBatch
 
 
@@ -73,8 +72,5 @@ def heuristic_decisions(
     m = np.shape(uav_xy_est_m)[1]
     share = np.ones((b, m))
     split = np.ones((b, m, k))
-    everyone = np.ones((b, k), dtype=bool)
-    rate_wc = worst_case_rates(params, channel, association, everyone)
-    f_u = uav_frequencies_hz(association, share, split, params)
-    rho, _ = optimal_partition(tasks.size_bits, tasks.complexity_wc_cpb, rate_wc, f_u, params)
+    rho = planned_partition(params, channel, tasks, association, share, split)
     return SlotDecisions(association=association, rho=rho, uav_cpu_share=share, uav_cpu_split=split)

@@ -19,10 +19,28 @@ be offloaded and rho* = 0.
 
 from __future__ import annotations
 
+from enum import Enum
+
 import numpy as np
 from numpy.typing import NDArray
 
+from mec.channel import ChannelState, EstimatedCsi
+from mec.computing import uav_frequencies_hz
+from mec.outcome import worst_case_rates
 from mec.params import SystemParams
+from mec.tasks import KnownTasks, TaskBatch
+
+
+class PartitionRule(Enum):
+    """Who sets each UE's partition rho in the environment.
+
+    LEARNED: the UE agents' rho (their action, docs/model.md). CONVEX: the DRL+CVX benchmark's convex step,
+    ``planned_partition`` every slot on the association the UEs chose and the CPU the UAVs gave; the UE
+    action's rho component is then ignored.
+    """
+
+    LEARNED = "learned"
+    CONVEX = "convex"
 
 
 def _check(name: str, x: NDArray, shape: tuple[int, ...] | None, positive: bool) -> NDArray[np.float64]:
@@ -80,3 +98,25 @@ def optimal_partition(
     least_delay = s_per_bit_local / (s_per_bit_offload + s_per_bit_local)
     rho = np.where(feasible, best_feasible, least_delay)
     return rho, feasible
+
+
+def planned_partition(
+    params: SystemParams,
+    channel: ChannelState | EstimatedCsi,
+    tasks: TaskBatch | KnownTasks,
+    association: NDArray,
+    cpu_share: NDArray,
+    cpu_split: NDArray,
+) -> NDArray[np.float64]:
+    """rho* (B, K) of optimal_partition on what the agents can plan with: the worst-case rates on the
+    estimated CSI as if every UE transmitted (the conservative plan of mec.outcome.worst_case_rates), the
+    worst-case complexities, and the clock each UE gets from its UAV's CPU share and split (B, M), (B, M, K).
+
+    Of the channel and the tasks it reads only what a planner knows (h_hat, eps_abs; sizes, c_hat, eps_z).
+    """
+    association = np.asarray(association)
+    everyone = np.ones(association.shape, dtype=bool)
+    rate_wc = worst_case_rates(params, channel, association, everyone)
+    f_u = uav_frequencies_hz(association, cpu_share, cpu_split, params)
+    rho, _ = optimal_partition(tasks.size_bits, tasks.complexity_wc_cpb, rate_wc, f_u, params)
+    return rho

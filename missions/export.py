@@ -225,7 +225,7 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
                     f"{option} {given}: checkpoint {config.checkpoint} was trained with {trained} (its networks' "
                     f"input and output sizes depend on it); leave {option} out or give {trained}"
                 )
-        controller: Controller = PolicyController(ue, uav, deterministic=True)
+        controller: Controller = PolicyController(ue, uav, deterministic=True, partition=env.partition)
     else:
         env = config.env if config.env is not None else EnvConfig()
         controller = {

@@ -15,6 +15,7 @@ from typing import Any
 from mec.config_io import from_jsonable, read_json_file, to_jsonable
 from mec.config_upgrade import upgrade_train_document
 from mec.core import EnvConfig
+from mec.partition import PartitionRule
 from rl.distributions import PolicyDistribution
 from rl.mappo import MappoConfig
 from uavflight.checks import require_enum, require_int_at_least
@@ -22,14 +23,22 @@ from uavflight.fleet.config import FleetConfig
 
 
 class Algo(Enum):
-    """b-MAPPO (Beta policy, the paper's) or Pure-MAPPO (Gaussian policy, clipped by the environment)."""
+    """b-MAPPO (Beta policy, the paper's), Pure-MAPPO (Gaussian policy, clipped by the environment), or
+    DRL+CVX: b-MAPPO learning association, trajectory and CPU, with rho set every slot by the convex step
+    (its env.partition is convex: mec.partition.PartitionRule)."""
 
     BMAPPO = "bmappo"
     MAPPO = "mappo"
+    BMAPPO_CVX = "bmappo-cvx"
 
     @property
     def distribution(self) -> PolicyDistribution:
-        return PolicyDistribution.BETA if self is Algo.BMAPPO else PolicyDistribution.GAUSSIAN
+        return PolicyDistribution.GAUSSIAN if self is Algo.MAPPO else PolicyDistribution.BETA
+
+    @property
+    def partition(self) -> PartitionRule:
+        """Who sets rho in this algorithm's environment."""
+        return PartitionRule.CONVEX if self is Algo.BMAPPO_CVX else PartitionRule.LEARNED
 
 
 class Device(Enum):
@@ -63,6 +72,12 @@ class TrainConfig:
         for name in ("episodes", "n_envs", "eval_episodes", "rollout_threads", "update_threads"):
             require_int_at_least(self, name, 1)
         require_int_at_least(self, "seed", 0)
+        if self.env.partition is not self.algo.partition:
+            raise ValueError(
+                f"TrainConfig.env.partition = {self.env.partition.value} does not fit algo = {self.algo.value}: "
+                f"{self.algo.value} runs with env.partition = {self.algo.partition.value} (DRL+CVX is "
+                f"--algo {Algo.BMAPPO_CVX.value}, which sets it)"
+            )
         if self.episodes % self.n_envs:
             raise ValueError(
                 f"TrainConfig.episodes = {self.episodes} is not a multiple of n_envs = {self.n_envs}: each "

@@ -163,7 +163,7 @@ def diagnose(
     env = config.env
     if flight is not None:
         env = env.with_flight(flight)
-    policy = PolicyController(ue, uav, deterministic=deterministic)
+    policy = PolicyController(ue, uav, deterministic=deterministic, partition=config.env.partition)
     out: dict[str, dict[str, float]] = {}
     with contextlib.ExitStack() as stack:
         slots = len(Override) * env.params.scenario.num_slots

@@ -61,7 +61,7 @@ def evaluate(args: argparse.Namespace) -> dict:
             )
         config, ue, uav = load_policy(args.checkpoint)
         env = config.env
-        controller = PolicyController(ue, uav, deterministic=True)
+        controller = PolicyController(ue, uav, deterministic=True, partition=config.env.partition)
         label = {"checkpoint": str(args.checkpoint), "algo": config.algo.value}
     else:
         env = configured(args, EnvConfig, EnvConfig(), root=CONFIG_ROOT)

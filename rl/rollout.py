@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from mec.controllers import SlotView
 from mec.core import MecCore
 from mec.episode_stats import EpisodeSummary
+from mec.partition import PartitionRule
 from rl.mappo import MappoGroup
 
 
@@ -53,19 +54,31 @@ class Rollout:
     steps: int
 
 
+def env_ue_actions(actions: torch.Tensor, partition: PartitionRule) -> NDArray[np.float32]:
+    """The UE group's actions (..., M + 1), or (..., M) with the convex partition, whose UE actor learns no
+    rho, as the core's (..., M + 1) UE actions: the ignored rho component filled with 0."""
+    out = actions.numpy()
+    if partition is PartitionRule.CONVEX:
+        out = np.concatenate((out, np.zeros((*out.shape[:-1], 1), dtype=out.dtype)), axis=-1)
+    return out
+
+
 class PolicyController:
     """The two learning groups as a mec.controllers.Controller (stochastic for training, mean actions for
-    evaluation): they act on their observations alone and leave the view unread."""
+    evaluation): they act on their observations alone and leave the view unread. partition: the
+    environment's (EnvConfig.partition); with the convex one the UE group acts on the association only."""
 
-    def __init__(self, ue: MappoGroup, uav: MappoGroup, deterministic: bool) -> None:
-        self.ue, self.uav, self.deterministic = ue, uav, deterministic
+    def __init__(
+        self, ue: MappoGroup, uav: MappoGroup, deterministic: bool, partition: PartitionRule = PartitionRule.LEARNED
+    ) -> None:
+        self.ue, self.uav, self.deterministic, self.partition = ue, uav, deterministic, partition
 
     def reset(self, view: SlotView) -> None:
         pass
 
     def ue_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
         actions, _ = self.ue.act(torch.from_numpy(observations), self.deterministic)
-        return actions.numpy()
+        return env_ue_actions(actions, self.partition)
 
     def uav_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
         actions, _ = self.uav.act(torch.from_numpy(observations), self.deterministic)
@@ -92,7 +105,7 @@ def collect_rollout(core: MecCore, ue: MappoGroup, uav: MappoGroup, seed: int, r
         ue_actions, ue_logp = ue.act(ue_obs)
         ue_values = ue.values(ue_state)
         t2 = time.perf_counter()
-        core.act_ues(ue_actions.numpy())
+        core.act_ues(env_ue_actions(ue_actions, core.config.partition))
         uav_obs = torch.from_numpy(core.uav_observations())
         uav_state = torch.from_numpy(core.state())
         t3 = time.perf_counter()

@@ -46,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo",
         choices=[a.value for a in Algo],
-        help=f"bmappo (Beta) or mappo (Gaussian); default {default.algo.value}",
+        help="bmappo (Beta), mappo (Gaussian) or bmappo-cvx (b-MAPPO with rho from the convex step, DRL+CVX); "
+        f"default {default.algo.value}",
     )
     p.add_argument(
         "--flight",
@@ -104,6 +105,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         changes["device"] = Device(args.device)
     if args.n_envs is not None and args.episodes is None and config.episodes % args.n_envs:
         raise ValueError(f"--n-envs {args.n_envs} does not divide the {config.episodes} episodes; give --episodes too")
+    if args.algo:
+        # The algorithm decides who sets rho (rl.config.Algo.partition): DRL+CVX is b-MAPPO on the convex step.
+        changes["env"] = dataclasses.replace(config.env, partition=Algo(args.algo).partition)
     config = apply_scenario_arguments(dataclasses.replace(config, **changes), args)
     if args.flight:
         config = dataclasses.replace(config, env=config.env.with_flight(FlightMode(args.flight)))

@@ -26,6 +26,7 @@ from mec.controllers import Controller
 from mec.core import EnvConfig, MecCore
 from mec.episode import run_episode
 from mec.episode_stats import SUMMARY_KEYS, EpisodeSummary
+from mec.partition import PartitionRule
 from mec.progress import Progress
 from mec.spaces import Layout
 from rl.checkpoint import (
@@ -83,12 +84,19 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
     dist = config.algo.distribution
     cfg = config.mappo
     ue_actor = None
+    # With the convex partition (DRL+CVX) the UE actor draws the association only: rho is not its action.
+    ue_action_dim = layout.ue_action_dim - (config.env.partition is PartitionRule.CONVEX)
     if cfg.ue_actor is UeActorKind.AUTOREGRESSIVE:
+        if config.env.partition is PartitionRule.CONVEX:
+            raise ValueError(
+                "mappo.ue_actor = autoregressive draws rho after the association; with the convex partition "
+                f"(--algo {config.algo.value}) rho is not learned: use mappo.ue_actor = mlp"
+            )
         ue_actor = AutoregressiveUeActor(
             layout.num_ues, layout.num_uavs, layout.ue_obs_dim, cfg.ue_hidden, dist, cfg.gaussian_init_std
         )
     ue = MappoGroup(
-        layout.ue_obs_dim, layout.ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg, ue_actor
+        layout.ue_obs_dim, ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg, ue_actor
     )
     uav = MappoGroup(
         layout.uav_obs_dim, layout.uav_action_dim, layout.state_dim, layout.num_uavs, cfg.uav_hidden, dist, cfg
@@ -332,7 +340,7 @@ class Trainer:
     def evaluate(self, episodes: int | None = None) -> dict[str, Any]:
         """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
         n = episodes or self.config.eval_episodes
-        policy = PolicyController(self.ue, self.uav, deterministic=True)
+        policy = PolicyController(self.ue, self.uav, deterministic=True, partition=self.config.env.partition)
         return summarise(evaluation_episode(self.config.env, policy, n, self.config.seed))
 
     # -- logging ---------------------------------------------------------------------------------------
