@@ -37,6 +37,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, TypeVar
@@ -44,7 +45,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.channel import ChannelState, draw_channel_state
+from mec.channel import ChannelState, EstimatedCsi, draw_channel_state
 from mec.cli import (
     add_config_arguments,
     add_scenario_arguments,
@@ -58,7 +59,7 @@ from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
 from mec.params import PenaltyShape, SystemParams
 from mec.rewards import RewardTerms, compute_rewards
 from mec.scenario import draw_positions
-from mec.tasks import TaskBatch, draw_tasks
+from mec.tasks import KnownTasks, TaskBatch, draw_tasks
 from uavflight.checks import require_enum, require_int_at_least
 from uavflight.energy import propulsion_power_w
 
@@ -101,9 +102,12 @@ class BestResponseConfig:
 
 @dataclass(frozen=True)
 class SlotProblem:
-    """One slot of one world (arrays with a leading axis of 1; fly_j (1, M) the slot's flight energy).
+    """One slot of B worlds (arrays with a leading axis of B; fly_j (B, M) the slot's flight energy).
 
-    score(decisions) evaluates n candidate decisions (leading axis n) on n copies of the world at once.
+    score(decisions) evaluates n candidate decisions per world (leading axis B n, world-major: rows
+    b n .. b n + n - 1 are world b's) on n copies of each world at once; this module's study has B = 1.
+    The slot is either the realised one (this module's study: the drawn channel and complexities) or
+    the one a planner can know (``planned``).
     """
 
     params: SystemParams
@@ -113,9 +117,42 @@ class SlotProblem:
     channel: ChannelState
     tasks: TaskBatch
 
+    @classmethod
+    def planned(
+        cls,
+        params: SystemParams,
+        ue_xy_m: NDArray,
+        uav_xy_m: NDArray,
+        fly_j: NDArray,
+        csi: EstimatedCsi,
+        tasks: KnownTasks,
+    ) -> SlotProblem:
+        """The slot as a planner knows it (B worlds): its own estimates stand in for what it cannot know.
+
+        The channel's realised part is the estimate itself (h_true = h_hat: the centre of the error ball,
+        the mean of the drawn error) and the true complexity is c_hat (the centre of [c_hat - eps_z,
+        c_hat + eps_z]); the worst case is the real one (Gamma_wc over the error balls of eps_abs, c_wc).
+        So score()'s worst-case delays are the robust plan's and its "realised" energies are the planned
+        energies at the estimates. uav_xy_m: the UAV positions the ground knows (h_hat's).
+        """
+        channel = ChannelState(h_hat=csi.h_hat, h_true=csi.h_hat, eps_abs=csi.eps_abs)
+        known = TaskBatch(
+            size_bits=tasks.size_bits,
+            type_idx=tasks.type_idx,
+            complexity_hat_cpb=tasks.complexity_hat_cpb,
+            complexity_true_cpb=tasks.complexity_hat_cpb,
+            complexity_error_cpb=tasks.complexity_error_cpb,
+        )
+        return cls(params, ue_xy_m, uav_xy_m, fly_j, channel, known)
+
     def score(self, decisions: SlotDecisions) -> tuple[SlotOutcome, RewardTerms]:
-        """The outcome and rewards of each of the n candidates in decisions (B = n)."""
-        n = decisions.rho.shape[0]
+        """The outcome and rewards of each of the B n candidates in decisions (n per world, world-major)."""
+        worlds = self.ue_xy_m.shape[0]
+        n, rest = divmod(decisions.rho.shape[0], worlds)
+        if rest or n == 0:
+            raise ValueError(
+                f"decisions have {decisions.rho.shape[0]} rows: not n >= 1 candidates for each of {worlds} worlds"
+            )
         ue, uav, fly = (np.repeat(x, n, axis=0) for x in (self.ue_xy_m, self.uav_xy_m, self.fly_j))
         channel, tasks = (_repeat_worlds(x, n) for x in (self.channel, self.tasks))
         outcome = evaluate_slot(self.params, ue, channel, tasks, decisions)
@@ -123,7 +160,7 @@ class SlotProblem:
 
 
 def _repeat_worlds(obj: T, n: int) -> T:
-    """A copy of a one-world dataclass of arrays (leading axis 1) with that world repeated n times."""
+    """A copy of a dataclass of arrays (leading axis B) with each world repeated n times, world-major."""
     values = {}
     for f in dataclasses.fields(obj):  # type: ignore[arg-type]
         v = getattr(obj, f.name)
@@ -131,36 +168,99 @@ def _repeat_worlds(obj: T, n: int) -> T:
     return type(obj)(**values)
 
 
-def ue_best_responses(slot: SlotProblem, start: SlotDecisions, config: BestResponseConfig) -> SlotDecisions:
-    """Sweeps of every UE's best (UAV, rho) against the others (module docstring); CPU as in start.
+#: How sweep_ue_choices ranks UE k's candidates: rank(trial, k) -> keys (B n, L) for the B n candidate slots
+#: of trial (SlotDecisions with a leading axis B n, world-major: rows b n .. b n + n - 1 are world b's n
+#: candidates, which differ from one another only in UE k's association and rho; the first of them is its
+#: current choice). Keys are compared lexicographically, column 0 first; larger is better.
+CandidateRanker = Callable[[SlotDecisions, int], NDArray]
 
-    A UE's candidates are its current choice first, then every UAV x the rho grid; it moves only to a
-    strictly better one, so with Objective.TEAM no move lowers the mean UE reward, with Objective.OWN
-    no move lowers the mover's own, and a sweep without a move ends the search.
+
+def lexicographic_best(keys: NDArray) -> NDArray[np.int64]:
+    """For each of the W rows of keys (W, n, L): the first of its n candidates whose keys are lexicographically
+    the largest (column 0 first). With L = 1 it is np.argmax over the candidates. NaN is refused: it has no
+    place in an order."""
+    keys = np.asarray(keys, dtype=np.float64)
+    if keys.ndim != 3 or 0 in keys.shape:
+        raise ValueError(f"keys must be (W, n, L) with W, n, L >= 1, got shape {keys.shape}")
+    if np.isnan(keys).any():
+        raise ValueError("keys hold NaN: candidates cannot be ranked")
+    alive = np.ones(keys.shape[:2], dtype=bool)
+    for j in range(keys.shape[2]):
+        column = np.where(alive, keys[:, :, j], -np.inf)
+        alive &= column == column.max(axis=1, keepdims=True)  # never empty: the maximum is an alive value
+    return np.argmax(alive, axis=1)
+
+
+def lexicographically_greater(a: NDArray, b: NDArray) -> NDArray[np.bool_]:
+    """Per row, whether key row a is strictly greater than b in the lexicographic order: (W,) from (W, L) each."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.ndim != 2 or a.shape != b.shape:
+        raise ValueError(f"a and b must be (W, L) alike, got {a.shape} and {b.shape}")
+    greater = np.zeros(a.shape[0], dtype=bool)
+    decided = np.zeros(a.shape[0], dtype=bool)
+    for j in range(a.shape[1]):
+        greater |= ~decided & (a[:, j] > b[:, j])
+        decided |= a[:, j] != b[:, j]
+    return greater
+
+
+def sweep_ue_choices(
+    start: SlotDecisions, rho_grid: NDArray, max_sweeps: int, rank: CandidateRanker
+) -> SlotDecisions:
+    """Best-response sweeps over the UEs of B worlds (leading axis B), each UE against the others' choices.
+
+    UE after UE, in index order, the candidates are its current choice first, then every UAV x rho_grid
+    (UAV-major); rank scores them all, in every world, in one call, and in each world the UE moves only to
+    a strictly better one (the first of the best: its current choice, else the lowest UAV and rho). So no
+    move lowers what rank ranks, and a sweep that moves nobody in any world, or max_sweeps sweeps (best
+    responses can cycle), ends the search. A world is searched as it would be alone: one whose sweep
+    moved nobody stays where it is. The CPU share and split stay those of start; what rank does with
+    them is its own.
     """
-    m = slot.params.num_uavs
-    rho_grid = np.linspace(0.0, 1.0, config.rho_points)
-    cand_uav = np.concatenate(([0], np.repeat(np.arange(m), rho_grid.size)))
-    cand_rho = np.concatenate(([0.0], np.tile(rho_grid, m)))
-    n = cand_uav.size
+    b, m = start.uav_cpu_share.shape
+    grid = np.asarray(rho_grid, dtype=np.float64)
+    cand_uav = np.tile(np.concatenate(([0], np.repeat(np.arange(m), grid.size))), (b, 1))  # (B, n)
+    cand_rho = np.tile(np.concatenate(([0.0], np.tile(grid, m))), (b, 1))
+    n = cand_uav.shape[1]
+    worlds = np.arange(b)
     association, rho = start.association.copy(), start.rho.copy()
     shares, splits = (np.repeat(x, n, axis=0) for x in (start.uav_cpu_share, start.uav_cpu_split))
-    for _ in range(config.max_sweeps):
+    for _ in range(max_sweeps):
         changed = False
-        for k in range(slot.params.num_ues):
-            cand_uav[0], cand_rho[0] = association[0, k], rho[0, k]
+        for k in range(rho.shape[1]):
+            cand_uav[:, 0], cand_rho[:, 0] = association[:, k], rho[:, k]
             trial_association, trial_rho = np.repeat(association, n, axis=0), np.repeat(rho, n, axis=0)
-            trial_association[:, k] = cand_uav
-            trial_rho[:, k] = cand_rho
-            _, terms = slot.score(SlotDecisions(trial_association, trial_rho, shares, splits))
-            score = terms.ue_reward[:, k] if config.objective is Objective.OWN else terms.ue_reward.mean(axis=1)
-            best = int(np.argmax(score))  # the first of equal scores: the current choice, else the lowest UAV, rho
-            if score[best] > score[0]:
-                association[0, k], rho[0, k] = cand_uav[best], cand_rho[best]
+            trial_association[:, k] = cand_uav.ravel()
+            trial_rho[:, k] = cand_rho.ravel()
+            keys = np.asarray(rank(SlotDecisions(trial_association, trial_rho, shares, splits), k))
+            if keys.ndim != 2 or keys.shape[0] != b * n:
+                raise ValueError(f"rank must return keys of shape ({b * n}, L), got {keys.shape}")
+            keys = keys.reshape(b, n, keys.shape[1])
+            best = lexicographic_best(keys)
+            move = lexicographically_greater(keys[worlds, best], keys[:, 0])
+            if move.any():
+                association[move, k] = cand_uav[move, best[move]]
+                rho[move, k] = cand_rho[move, best[move]]
                 changed = True
         if not changed:
             break
     return SlotDecisions(association, rho, start.uav_cpu_share, start.uav_cpu_split)
+
+
+def ue_best_responses(slot: SlotProblem, start: SlotDecisions, config: BestResponseConfig) -> SlotDecisions:
+    """Sweeps of every UE's best (UAV, rho) against the others (module docstring); CPU as in start.
+
+    sweep_ue_choices over the rho grid of config, each candidate ranked by its UE reward
+    (Objective.OWN) or the mean UE reward (Objective.TEAM) of slot.score: with TEAM no move lowers the
+    mean UE reward, with OWN no move lowers the mover's own.
+    """
+
+    def rank(trial: SlotDecisions, k: int) -> NDArray:
+        _, terms = slot.score(trial)
+        score = terms.ue_reward[:, k] if config.objective is Objective.OWN else terms.ue_reward.mean(axis=1)
+        return score[:, None]
+
+    return sweep_ue_choices(start, np.linspace(0.0, 1.0, config.rho_points), config.max_sweeps, rank)
 
 
 def uav_best_shares(slot: SlotProblem, decisions: SlotDecisions, config: BestResponseConfig) -> SlotDecisions:

@@ -450,8 +450,17 @@ class MecCore:
         if next_draws is not None and not self._flight_done_at_begin:
             self._prepare(self.slot + 1, next_draws)
         end_xy = flight.pos_xyz_m[..., :2]
+        # P_o and P_c score where the commands as given would have led: the geofence and the separation
+        # guard change the flight, not what the agents are judged on (docs/model.md decisions 6 and 18).
         terms = compute_rewards(
-            p, outcome, decisions, self.ue_xy_m, end_xy, flight.energy_fly_j, intended_xy_m=flight.intended_xy_m
+            p,
+            outcome,
+            decisions,
+            self.ue_xy_m,
+            end_xy,
+            flight.energy_fly_j,
+            intended_xy_m=flight.intended_xy_m,
+            collision_xy_m=flight.unguarded_xy_m,
         )
         info = build_slot_info(
             p,
@@ -466,6 +475,7 @@ class MecCore:
             self._ue_clipped,
             uav_clipped,
             flight.fenced,
+            flight.deconflicted,
         )
         self._totals.add(info)
         self.last_flight = flight

@@ -50,6 +50,7 @@ class SlotInfo:
     uav_collision: NDArray  # some other UAV closer than d_min at the slot's end
     uav_region_exit: NDArray  # outside [0, X]^2 at the slot's end
     uav_fenced: NDArray  # the geofence changed the UAV's command or stopped it at a wall
+    uav_deconflicted: NDArray  # the separation guard changed the UAV's command
     uav_actions_clipped: NDArray
     uav_energy_term_j: NDArray
     uav_centroid_penalty: NDArray
@@ -78,7 +79,9 @@ def build_slot_info(
     ue_clipped: NDArray,
     uav_clipped: NDArray,
     fenced: NDArray,
+    deconflicted: NDArray | None = None,
 ) -> SlotInfo:
+    """One slot's figures (SlotInfo); deconflicted (B, M): where the separation guard acted (None: nowhere)."""
     b = association.shape[0]
     d_min = params.flight.separation_min_m
     m = uav_xy_end_m.shape[1]
@@ -113,6 +116,9 @@ def build_slot_info(
         uav_collision=(dist < d_min).any(axis=-1) if m > 1 else np.zeros((b, m), dtype=bool),
         uav_region_exit=outside,
         uav_fenced=np.asarray(fenced, dtype=bool),
+        uav_deconflicted=(
+            np.zeros((b, m), dtype=bool) if deconflicted is None else np.asarray(deconflicted, dtype=bool)
+        ),
         uav_actions_clipped=uav_clipped,
         uav_energy_term_j=terms.uav_energy_term,
         uav_centroid_penalty=terms.uav_centroid_penalty,
@@ -138,6 +144,7 @@ SUMMARY_KEYS = (
     "collisions",
     "region_exits",
     "fence_interventions",
+    "separation_interventions",
     "ue_reward",
     "uav_reward",
     "csi_error_exceeded",
@@ -154,7 +161,8 @@ class EpisodeSummary:
     ue_energy_j = E_l + E_o, uav_energy_j = E_u + E_fly (unweighted), and the four terms apart.
     deadline_met_*: shares of UE-slots. collisions: UAV pairs closer than d_min, counted per slot.
     region_exits: UAV-slots ending outside the region. fence_interventions: UAV-slots in which the
-    geofence acted (uavflight.guidance.fence). ue_reward, uav_reward: mean per agent per slot.
+    geofence acted (uavflight.guidance.fence). separation_interventions: UAV-slots in which the separation
+    guard changed the command (uavflight.guidance.separation). ue_reward, uav_reward: mean per agent per slot.
     csi_error_exceeded: share of UE-slots whose realised CSI error exceeded epsilon.
     tracking_error_max_m: worst flown-vs-reference error of the episode. actions_clipped: components.
     """
@@ -171,6 +179,7 @@ class EpisodeSummary:
     collisions: NDArray
     region_exits: NDArray
     fence_interventions: NDArray
+    separation_interventions: NDArray
     ue_reward: NDArray
     uav_reward: NDArray
     csi_error_exceeded: NDArray
@@ -224,6 +233,7 @@ class EpisodeTotals:
         s["collisions"] += info.close_pairs
         s["region_exits"] += info.uav_region_exit.sum(axis=1)
         s["fence_interventions"] += info.uav_fenced.sum(axis=1)
+        s["separation_interventions"] += info.uav_deconflicted.sum(axis=1)
         s["ue_reward"] += info.ue_reward.sum(axis=1)
         s["uav_reward"] += info.uav_reward.sum(axis=1)
         s["csi_error_exceeded"] += info.ue_csi_error_exceeded.sum(axis=1)

@@ -10,7 +10,9 @@ the design is judged on), see mec.outcome.
             P_T  = mean over its UEs of P(t_k^wc, t^max, t^max)
             P_o  = 1 + ||q_m - clip(q_m, 0, X)|| / v_max, q_m where the command would take the UAV
                    (the fleet's geofence keeps the UAV itself inside; see uavflight.guidance.fence)
-            P_c  = product (or mean) over j != m of P(d_min, ||q_m - q_j||, d_min)
+            P_c  = product (or mean) over j != m of P(d_min, ||q_m - q_j||, d_min), q where the commands
+                   as given would have led (the fleet's separation guard keeps the UAVs themselves apart;
+                   see uavflight.guidance.separation)
 A UAV serving nobody: E~_m = varpi (E^u_m + E^fly_m), no centroid term, P_T = 1. A safe UAV (every
 neighbour >= d_min away) has P_c = 1 exactly, and so has every UAV when d_min = 0 or M = 1.
 """
@@ -107,6 +109,7 @@ def compute_rewards(
     energy_fly_j: NDArray,
     *,
     intended_xy_m: NDArray | None = None,
+    collision_xy_m: NDArray | None = None,
 ) -> RewardTerms:
     """Every UE's and UAV's reward for one slot (see the module docstring).
 
@@ -114,10 +117,14 @@ def compute_rewards(
     positions at the end of the slot); energy_fly_j: (B, M) propulsion energy of the slot, joules.
     intended_xy_m: (B, M, 2), where the UAVs' commands alone would have taken them; with a geofence
     (uavflight.guidance.fence) the UAVs stay inside the region and P_o scores this instead (default: uav_xy_m).
+    collision_xy_m: (B, M, 2), the positions P_c scores; with the separation guard
+    (uavflight.guidance.separation) no pair comes under d_min, and P_c scores where the commands as given
+    would have led instead (SlotFlight.unguarded_xy_m; default: uav_xy_m).
     """
     ue = np.asarray(ue_xy_m, dtype=np.float64)
     uav = np.asarray(uav_xy_m, dtype=np.float64)
     intended = uav if intended_xy_m is None else np.asarray(intended_xy_m, dtype=np.float64)
+    scored = uav if collision_xy_m is None else np.asarray(collision_xy_m, dtype=np.float64)
     fly = np.asarray(energy_fly_j, dtype=np.float64)
     b, k = outcome.delay_wc_s.shape
     m = outcome.num_served.shape[1]
@@ -126,13 +133,14 @@ def compute_rewards(
         ("ue_xy_m", ue.shape, (b, k, 2)),
         ("uav_xy_m", uav.shape, (b, m, 2)),
         ("intended_xy_m", intended.shape, (b, m, 2)),
+        ("collision_xy_m", scored.shape, (b, m, 2)),
         ("energy_fly_j", fly.shape, (b, m)),
         ("decisions.association", assoc.shape, (b, k)),
     ):
         if got != want:
             raise ValueError(f"{name} must have shape {want}, got {got}")
-    if not (np.isfinite(uav).all() and np.isfinite(ue).all() and np.isfinite(intended).all()):
-        raise ValueError("ue_xy_m, uav_xy_m and intended_xy_m must be finite")
+    if not all(np.isfinite(x).all() for x in (uav, ue, intended, scored)):
+        raise ValueError("ue_xy_m, uav_xy_m, intended_xy_m and collision_xy_m must be finite")
     if not ((fly >= 0) & (fly < np.inf)).all():  # NaN fails both
         raise ValueError("energy_fly_j must be finite and >= 0")
     rw = params.reward
@@ -173,7 +181,7 @@ def compute_rewards(
     deadline_penalty = np.where(has_ues, sum_over_served(ue_penalty) / per_ue, 1.0)
     outside = _norm_xy(intended - np.clip(intended, 0.0, params.region_size_m))
     region_penalty = 1.0 + outside / params.flight.speed_max_mps
-    collision = collision_penalty(uav, params)
+    collision = collision_penalty(scored, params)
     # kappa1 = 0 drops the energy term; written out so that an infinite energy cannot make 0 * inf.
     scaled_energy = rw.uav_energy_coef * energy_term if rw.uav_energy_coef != 0 else np.zeros_like(energy_term)
     uav_reward = (

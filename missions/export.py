@@ -1,6 +1,6 @@
 """``python -m missions.export``: fly one episode and write it out for the tools of the field.
 
-    python -m missions.export (--checkpoint PATH | --policy heuristic|hover|random) [--flight ruckig|ideal]
+    python -m missions.export (--checkpoint PATH | --policy heuristic|hover|random|greedy) [--flight ruckig|ideal]
         [--seed S] [--ues K] [--uavs M] [--slots N] [--config FILE] [--set PATH=VALUE ...]
         [--home LAT,LON,ALT] [--signing-key FILE] --out mission.tlog [--plan-dir DIR] [--summary mission.json]
 
@@ -77,6 +77,7 @@ from missions.plans import build_mission, plan_text, wpl_text
 from missions.policies import (
     CentroidHeuristicController,
     ExportPolicy,
+    greedy_controller,
     hover_controller,
     random_controller,
 )
@@ -232,6 +233,7 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
             ExportPolicy.HEURISTIC: CentroidHeuristicController,
             ExportPolicy.HOVER: hover_controller,
             ExportPolicy.RANDOM: lambda: random_controller(config.seed),
+            ExportPolicy.GREEDY: greedy_controller,
         }[config.policy]()
     scenario = env.params.scenario
     changes = {
@@ -472,7 +474,8 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument(
         "--policy",
         choices=[x.value for x in ExportPolicy if x is not ExportPolicy.CHECKPOINT],
-        help="heuristic (centroid pilot), hover (UAVs hold their start) or random (uniform actions)",
+        help="heuristic (centroid pilot), hover (UAVs hold their start), random (uniform actions) or greedy "
+        "(the paper's Greedy benchmark, mec.greedy)",
     )
     p.add_argument(
         "--flight",
@@ -537,7 +540,7 @@ def describe(result: ExportResult) -> str:
         f"  messages: {counts}",
         f"  episode: weighted energy {ep['weighted_energy_j']:.1f} J, deadline met {ep['deadline_met_wc']:.3f} "
         f"(worst case) / {ep['deadline_met_real']:.3f} (realised), collisions {ep['collisions']:.0f}, "
-        f"region exits {ep['region_exits']:.0f}",
+        f"region exits {ep['region_exits']:.0f}, separation interventions {ep['separation_interventions']:.0f}",
         f"  summary: {result.summary_path}",
     ]
     if result.plan_files:

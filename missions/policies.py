@@ -6,6 +6,8 @@
 ``hover``      the same UE and CPU decisions; the UAVs command zero acceleration and hold their start
                (``rl.baselines.HeuristicController``).
 ``random``     uniform actions over the boxes (``rl.baselines.RandomController``).
+``greedy``     the paper's Greedy benchmark (``mec.greedy.GreedyController``): every slot the least planned
+               energy on what the agents know, the UAVs flying the cheapest command of a discrete set.
 ``checkpoint`` a trained policy's mean actions (``rl.rollout.PolicyController``, deterministic).
 
 How the centroid pilot behaves. Nearest-UAV association makes "the UEs a UAV serves" its Voronoi cell
@@ -29,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.controllers import SlotView
+from mec.greedy import GreedyController
 from mec.heuristic import served_centroids
 from rl.baselines import HeuristicController, RandomController, full_cpu_uav_actions
 from uavflight.checks import require_in_range, require_positive
@@ -40,6 +43,7 @@ class ExportPolicy(Enum):
     HEURISTIC = "heuristic"
     HOVER = "hover"
     RANDOM = "random"
+    GREEDY = "greedy"
     CHECKPOINT = "checkpoint"
 
 
@@ -166,3 +170,8 @@ def hover_controller() -> HeuristicController:
 def random_controller(seed: int) -> RandomController:
     """The ``random`` export policy: uniform actions from a generator seeded with ``seed``."""
     return RandomController(seed)
+
+
+def greedy_controller() -> GreedyController:
+    """The ``greedy`` export policy: mec.greedy's Greedy scheme with its default grids."""
+    return GreedyController()

@@ -1,11 +1,14 @@
-"""Baseline controllers (``mec.controllers.Controller``) over the learners' action boxes: uniform random
-and the heuristic.
+"""Baseline controllers (``mec.controllers.Controller``) over the learners' action boxes: uniform random,
+the heuristic and Greedy.
 
 The heuristic is ``mec.heuristic`` (nearest UAV, rho* on conservative worst-case rates, every UAV at full
 CPU split equally) encoded by ``mec.action_codec`` into actions that decode to exactly its decisions, from
 what its view lets it know (estimated UAV positions and CSI, worst-case complexities); its UAVs command zero
 acceleration, so they hold the velocity they have: at rest from the start, they hover, as in
 ``python -m mec.inspect``.
+
+Greedy is ``mec.greedy.GreedyController`` with its default grids (the paper's benchmark: every slot the
+least planned energy on what the agents know, the UAVs flying the cheapest command of a discrete set).
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mec.action_codec import ActionCodec, UavDecisions, UeDecisions
-from mec.controllers import SlotView
+from mec.controllers import Controller, SlotView
+from mec.greedy import GreedyController
 from mec.heuristic import heuristic_decisions
 from mec.spaces import Layout
 from uavflight.streams import child_seed, world_seed_sequences
@@ -25,6 +29,7 @@ from uavflight.streams import child_seed, world_seed_sequences
 class Baseline(Enum):
     RANDOM = "random"
     HEURISTIC = "heuristic"
+    GREEDY = "greedy"
 
 
 #: The child of a world's seed sequence that seeds the random baseline's actions (mec.streams uses 0 and 1).
@@ -80,7 +85,10 @@ class HeuristicController:
         return full_cpu_uav_actions(view, np.zeros((view.num_worlds, view.params.num_uavs, 2)))
 
 
-def controller_for(baseline: Baseline, seed: int) -> RandomController | HeuristicController:
+def controller_for(baseline: Baseline, seed: int) -> Controller:
+    """The controller of a baseline; seed seeds the random one (the others draw nothing)."""
     if baseline is Baseline.RANDOM:
         return RandomController(seed)
+    if baseline is Baseline.GREEDY:
+        return GreedyController()
     return HeuristicController()

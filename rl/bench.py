@@ -3,12 +3,22 @@
 Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
   mavlink  mavlink.encode_frames_per_s, mavlink.parse_frames_per_s (SET_POSITION_TARGET_LOCAL_NED through
            pymavlink over an in-memory pipe, whole frames to MAVLink.decode), mavlink.parse_stream_frames_per_s
-           (the same frames as one byte stream through pymavlink's parser, as a UDP link or a tlog gives them)
+           (the same frames as one byte stream through pymavlink's parser, as a UDP link or a tlog gives them);
+           mavlink.compiled.{encode,parse}_frames_per_s the same frames through the compiled codec as the chain
+           uses it (one per link on 40 links a call: the ground station's batch, the vehicles' poll and uplink
+           rule); mavlink.slot.{pymavlink,compiled}.us_per_uav_slot the MAVLink work alone of a RUCKIG UAV-slot
+           (its 22 frames built, packed, sent, parsed and read, on 40 links) with each codec
   flight   flight.{ideal,ruckig}.uav_slots_per_s for B = 8 worlds x M = 5 UAVs, random commands;
            flight.ruckig.workers2.uav_slots_per_s with two worker processes; flight.ruckig.frames_per_uav_slot;
            flight.ruckig.share.{ruckig,mavlink,physics,filter}: the share of an in-process slot spent in
-           each, from each part timed alone at the same size (mavlink = frames x their encode+parse cost,
-           the remainder is glue)
+           each, from each part timed alone at the same size (mavlink = a slot's frames through the compiled
+           codec, as mavlink.slot.compiled times them; the remainder is glue);
+           flight.ruckig{,.workers2}.codec_pymavlink.uav_slots_per_s the chain with every frame through
+           pymavlink (the old path, FleetConfig.codec); flight.ruckig{,.workers2}.kernel_numpy.uav_slots_per_s
+           the same with the vehicles stepped by numpy (the old path, FleetConfig.vehicle_kernel), and
+           flight.physics.{numba,numpy}_ms_per_slot the vehicles' slot alone by each; flight.compile_s what
+           the first run on a fresh machine spends compiling (flight.compile.{vehicle,planner,codec}_s), measured in
+           a fresh interpreter with an empty numba cache
   tracking how well the RUCKIG chain flies (accuracy, not speed): flight.ruckig.tracking_{p95,max}_m, the
            horizontal distance of the flown position from its reference at every physics step, and
            flight.ruckig.altitude_error_max_m, flight.ruckig.estimate_error_{rms,p95}_m (the filter's
@@ -19,7 +29,9 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
            .workers2.setpoints4hz at 4 Hz setpoints instead of 10): whole env steps as the trainer drives
            them, random actions
   train    train.{ideal,ruckig}.env_steps_per_s (world-slots per second with learning, one iteration of the
-           default n_envs worlds x 200 slots), train.*.share.{env,inference,update}
+           default n_envs worlds x 200 slots: b-MAPPO), train.*.share.{env,inference,update}; train.maddpg.*
+           the same for MADDPG in IDEAL flight (its iteration with its gradient steps: the warm-up, which makes
+           none, is left out), beside train.ideal.* (issue 16: at most 2x slower per env step)
 ``--quick`` shrinks every measurement (for the smoke test); its figures are not docs/performance.md's.
 """
 
@@ -27,7 +39,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -90,11 +105,165 @@ def bench_mavlink(seconds: float) -> dict[str, float]:
     dec = parse_rate(vehicle)
     # The same frames as one byte stream (what a UDP link or a tlog gives): pymavlink's stream parser.
     stream_dec = parse_rate(MavEndpoint(ByteStream(pipe.vehicle), 1, VEHICLE_COMPID))
-    return {
+    out = {
         "mavlink.encode_frames_per_s": enc,
         "mavlink.parse_frames_per_s": dec,
         "mavlink.parse_stream_frames_per_s": stream_dec,
     }
+    out.update(_compiled_frames(seconds, _CHAIN_LINKS))
+    for codec in ("pymavlink", "compiled"):
+        out[f"mavlink.slot.{codec}.us_per_uav_slot"] = 1e6 / _slot_mavlink_rate(codec, _CHAIN_LINKS, seconds)
+    return out
+
+
+#: The links of one process of the bench's RUCKIG chain (B = 8 worlds x M = 5 UAVs).
+_CHAIN_LINKS = 40
+
+
+def _compiled_frames(seconds: float, links: int) -> dict[str, float]:
+    """SET_POSITION_TARGET_LOCAL_NED through the compiled codec as the chain uses it: one frame per link, every
+    link in one call (the ground station's batch builder, pack and send; the vehicles' poll and uplink rule)."""
+    from uavflight.energy import RotorcraftPowerParams
+    from uavflight.fleet.config import FleetConfig
+    from uavflight.ground.estimator import PositionEstimator
+    from uavflight.ground.station import GroundStation
+    from uavflight.mavlink.codec import MavlinkCodec
+    from uavflight.mavlink.links import MemoryPipe
+    from uavflight.vehicle.multirotor import SimulatedMultirotors
+
+    cfg = FleetConfig()
+    pipes = [MemoryPipe() for _ in range(links)]
+    sysids = list(range(1, links + 1))
+    boot_us = cfg.start_time_us
+    ground = GroundStation(
+        [p.ground for p in pipes], sysids, PositionEstimator(links), boot_time_us=boot_us, codec=MavlinkCodec.COMPILED
+    )
+    vehicles = SimulatedMultirotors(
+        [p.vehicle for p in pipes], sysids, params=cfg.vehicle, wind=cfg.wind, battery=cfg.battery,
+        power=RotorcraftPowerParams(), home=cfg.home, boot_time_us=boot_us, seed=np.random.SeedSequence(0),
+        codec=MavlinkCodec.COMPILED,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    pos, vel, acc = rng.uniform(-500, 500, (links, 3)), rng.normal(size=(links, 3)), rng.normal(size=(links, 3))
+    t_us = [boot_us]
+
+    def encode() -> int:
+        t_us[0] += 100_000
+        ground.send_setpoints(t_us[0], pos, vel, acc)
+        return links
+
+    encode()
+    vehicles.receive(t_us[0])  # the first calls load the kernels from numba's cache
+    enc = _rate(encode, seconds)
+    for p in pipes:
+        p.vehicle.recv_chunks()  # drop what the encoder timing sent
+    spent, frames = 0.0, 0
+    while spent < seconds:
+        encode()
+        start = time.perf_counter()
+        vehicles.receive(t_us[0])
+        spent += time.perf_counter() - start
+        frames += links
+    if vehicles.counts.setpoints_accepted.sum() != frames + links:  # and the warm-up's
+        raise RuntimeError("the compiled parser lost frames")
+    return {"mavlink.compiled.encode_frames_per_s": enc, "mavlink.compiled.parse_frames_per_s": frames / spent}
+
+
+def _slot_mavlink_rate(codec_name: str, links: int, seconds: float) -> float:
+    """UAV-slots per second of the MAVLink work alone of a RUCKIG slot, with one codec: the frames of a slot
+    (10 setpoints; HEARTBEAT both ways, LOCAL_POSITION_NED 4, GLOBAL_POSITION_INT 2, ATTITUDE 2, BATTERY_STATUS
+    and POSITION_TARGET_LOCAL_NED 1 each) built, packed, sent, parsed and read by the ground station and the
+    vehicles on ``links`` links, at the chain's telemetry ticks (with the filter's updates and the setpoints'
+    hand-over to the autopilots, which are small beside it)."""
+    from uavflight.energy import RotorcraftPowerParams
+    from uavflight.fleet.config import FleetConfig
+    from uavflight.ground.estimator import PositionEstimator
+    from uavflight.ground.station import GroundStation
+    from uavflight.mavlink.codec import MavlinkCodec
+    from uavflight.mavlink.links import MemoryPipe
+    from uavflight.vehicle.multirotor import SimulatedMultirotors
+    from uavflight.vehicle.telemetry import VehicleState
+
+    codec = MavlinkCodec(codec_name)
+    cfg = FleetConfig()
+    pipes = [MemoryPipe() for _ in range(links)]
+    sysids = list(range(1, links + 1))
+    vehicles = SimulatedMultirotors(
+        [p.vehicle for p in pipes], sysids, params=cfg.vehicle, wind=cfg.wind, battery=cfg.battery,
+        power=RotorcraftPowerParams(), home=cfg.home, boot_time_us=cfg.start_time_us,
+        seed=np.random.SeedSequence(0), codec=codec,
+    )  # fmt: skip
+    ground = GroundStation(
+        [p.ground for p in pipes], sysids, PositionEstimator(links, cfg.estimator, cfg.vehicle.gnss),
+        boot_time_us=cfg.start_time_us, codec=codec,
+    )  # fmt: skip
+    vehicles.reset(np.column_stack((np.full((links, 2), 500.0), np.full(links, -200.0))))
+    rng = np.random.default_rng(0)
+    pos, vel = rng.uniform(-500, 500, (links, 3)), rng.normal(size=(links, 3))
+    small = rng.normal(size=(links, 3)) * 0.1
+    full = np.full(links, 1.0)
+    state = VehicleState(
+        pos_ned_m=pos, vel_ned_mps=vel, attitude_rad=small, body_rates_radps=small, target_pos_ned_m=pos,
+        target_vel_ned_mps=vel, target_acc_ned_mps2=small, battery_energy_used_j=1e4 * full,
+        battery_voltage_v=15.2 * full, battery_current_a=12.0 * full, battery_remaining_frac=0.9 * full,
+        battery_charge_used_c=400.0 * full,
+    )  # fmt: skip
+    # the telemetry due at the setpoints 0, 3 (0.25 s after 0.3 s: the next step's tick), 5 and 8 of a 1 s slot
+    ticks = {
+        0: {"heartbeat", "local_position", "global_position", "attitude", "battery", "position_target"},
+        3: {"local_position"},
+        5: {"local_position", "global_position", "attitude"},
+        8: {"local_position"},
+    }
+    slot = [0]
+
+    def one_slot() -> int:
+        t0 = cfg.start_time_us + slot[0] * 1_000_000
+        slot[0] += 1
+        for k in range(10):
+            t = t0 + k * 100_000
+            ground.send_setpoints(t, pos, vel, small)
+            vehicles.receive(t)
+            due = ticks.get(k)
+            if due:
+                if "heartbeat" in due:
+                    ground.send_heartbeat(t)
+                vehicles.telemetry.send(t, due, state)
+                ground.receive(t)
+        return links
+
+    one_slot()
+    return _rate(one_slot, seconds)
+
+
+# Compiles every numba kernel the flight chain runs, each module's warm_up timing its own compilation.
+_COMPILE_PROBE = """
+import json
+from uavflight.mavlink import fastcodec
+from uavflight.vehicle import kernel
+from uavflight.ground import downlink
+from uavflight.vehicle import uplink
+from uavflight.guidance import profile_kernel
+codec = fastcodec.warm_up() + uplink.warm_up() + downlink.warm_up()
+print(json.dumps({"vehicle": kernel.warm_up(), "planner": profile_kernel.warm_up(), "codec": codec}))
+"""
+
+
+def bench_compile() -> dict[str, float]:
+    """flight.compile_s: what the first run on a fresh machine spends compiling (numba, once: later runs load
+    the cache), timed in a fresh interpreter whose numba cache is an empty folder of its own (NUMBA_CACHE_DIR),
+    so that the user's cache is neither read nor touched; flight.compile.{vehicle,planner,codec}_s its parts."""
+    with tempfile.TemporaryDirectory(prefix="uavmec-numba-") as cache:
+        env = os.environ | {"NUMBA_CACHE_DIR": cache}
+        done = subprocess.run(
+            [sys.executable, "-c", _COMPILE_PROBE], env=env, capture_output=True, text=True, check=False
+        )
+    if done.returncode != 0:
+        raise RuntimeError(f"compiling the kernels in a fresh interpreter failed:\n{done.stderr}")
+    parts = json.loads(done.stdout.strip().splitlines()[-1])
+    out = {f"flight.compile.{name}_s": float(seconds) for name, seconds in parts.items()}
+    out["flight.compile_s"] = sum(out.values())
+    return out
 
 
 def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
@@ -103,22 +272,31 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
     from uavflight.ground.estimator import PositionEstimator
     from uavflight.guidance.limits import KinematicLimits
     from uavflight.guidance.planner import JerkLimitedPlanner
+    from uavflight.mavlink.codec import MavlinkCodec
+    from uavflight.vehicle.battery import BatteryParams
     from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
+    from uavflight.vehicle.params import VehicleKernel
 
     b, m = (2, 5) if quick else (8, 5)
     n = b * m
     limits = KinematicLimits()
     rng = np.random.default_rng(0)
-    out: dict[str, float] = {}
+    out: dict[str, float] = bench_compile()
     frames_per_slot = 0.0
-    for label, mode, workers in (
-        ("ideal", FlightMode.IDEAL, 1),
-        ("ruckig", FlightMode.RUCKIG, 1),
-        ("ruckig.workers2", FlightMode.RUCKIG, 2),
+    numpy_kernel = {"vehicle_kernel": VehicleKernel.NUMPY}  # the vehicles as numpy steps them (the old path)
+    pymavlink = {"codec": MavlinkCodec.PYMAVLINK}  # every frame through pymavlink's Python codec (the old path)
+    for label, mode, workers, extra in (
+        ("ideal", FlightMode.IDEAL, 1, {}),
+        ("ruckig", FlightMode.RUCKIG, 1, {}),
+        ("ruckig.kernel_numpy", FlightMode.RUCKIG, 1, numpy_kernel),
+        ("ruckig.codec_pymavlink", FlightMode.RUCKIG, 1, pymavlink),
+        ("ruckig.workers2", FlightMode.RUCKIG, 2, {}),
+        ("ruckig.workers2.kernel_numpy", FlightMode.RUCKIG, 2, numpy_kernel),
+        ("ruckig.workers2.codec_pymavlink", FlightMode.RUCKIG, 2, pymavlink),
     ):
-        if quick and workers > 1:
+        if quick and (workers > 1 or extra):
             continue
-        fleet = Fleet(b, m, limits=limits, config=FleetConfig(mode=mode, workers=workers))
+        fleet = Fleet(b, m, limits=limits, config=FleetConfig(mode=mode, workers=workers, **extra))
         fleet.reset(rng.uniform(100, 900, (b, m, 2)), seed=0)
         slots = [0]
 
@@ -131,10 +309,14 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
 
         step()
         out[f"flight.{label}.uav_slots_per_s"] = _rate(step, seconds)
-        if mode is FlightMode.RUCKIG and workers == 1:
+        if mode is FlightMode.RUCKIG and workers == 1 and not extra:
+            # counted over slots of one episode of their own: a reset (every 150 slots above) starts the links anew
+            fleet.reset(rng.uniform(100, 900, (b, m, 2)), seed=1)
+            for _ in range(20):
+                fleet.step(_random_commands(rng, b, m, limits.accel_max_mps2))
             counts = fleet.link_counts()
             sent = counts["setpoints_accepted"].sum() + counts["fixes"].sum() + counts["telemetry_other"].sum()
-            frames_per_slot = float(sent) / (slots[0] * n)
+            frames_per_slot = float(sent) / (20 * n)
         fleet.close()
     out["flight.ruckig.frames_per_uav_slot"] = frames_per_slot
 
@@ -143,20 +325,24 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
     planner = JerkLimitedPlanner(n, limits)
     planner.reset(rng.uniform(100, 900, (n, 2)))
     t_ruckig = 1.0 / _rate(lambda: (planner.plan_slot(_random_commands(rng, 1, n, 5.0)[0]), 1)[1], seconds)
-    dyn = MultirotorBatch(n)
-    dyn.reset(np.column_stack((rng.uniform(0, 900, (n, 2)), np.full(n, -200.0))))
     record = FlightRecord(n, 101)
     zeros = np.zeros((n, 3))
+    for kernel in VehicleKernel:
+        # As the chain flies a slot: ten setpoints, the steps between them, recorded, the packs drawn from.
+        dyn = MultirotorBatch(n, battery=BatteryParams(), kernel=kernel)
+        dyn.reset(np.column_stack((rng.uniform(0, 900, (n, 2)), np.full(n, -200.0))))
 
-    def physics() -> int:
-        record.clear()
-        dyn.record_state(record)
-        for _ in range(10):
-            dyn.set_setpoints(np.ones(n, dtype=bool), dyn.pos_ned_m, zeros, zeros)
-            dyn.advance(10, record)
-        return 1
+        def physics(dyn: MultirotorBatch = dyn) -> int:
+            record.clear()
+            dyn.record_state(record)
+            for _ in range(10):
+                dyn.set_setpoints(np.ones(n, dtype=bool), dyn.pos_ned_m, zeros, zeros)
+                dyn.advance(10, record)
+            return 1
 
-    t_physics = 1.0 / _rate(physics, seconds)
+        physics()  # the compiled kernel's first call loads it from numba's cache
+        out[f"flight.physics.{kernel.value}_ms_per_slot"] = 1e3 / _rate(physics, seconds)
+    t_physics = out[f"flight.physics.{VehicleKernel.NUMBA.value}_ms_per_slot"] / 1e3
     est = PositionEstimator(n)
     clock = [0.0]
 
@@ -167,9 +353,7 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
         return 1
 
     t_filter = 1.0 / _rate(filt, seconds)
-    mav_rates = bench_mavlink(seconds)
-    t_frame = 1.0 / mav_rates["mavlink.encode_frames_per_s"] + 1.0 / mav_rates["mavlink.parse_frames_per_s"]
-    t_mavlink = frames_per_slot * n * t_frame
+    t_mavlink = n / _slot_mavlink_rate(MavlinkCodec.COMPILED.value, n, seconds)
     for key, t in (("ruckig", t_ruckig), ("physics", t_physics), ("filter", t_filter), ("mavlink", t_mavlink)):
         out[f"flight.ruckig.share.{key}"] = t / per_slot
     out["flight.ruckig.share.glue"] = 1.0 - sum(
@@ -302,8 +486,10 @@ def bench_train(quick: bool) -> dict[str, float]:
     from rl.trainer import Trainer
 
     out = {}
-    for flight in ("ideal", "ruckig"):
-        args = ["--flight", flight, "--no-progress"]
+    # MADDPG without its warm-up: the iteration measured then ends with the gradient steps every later one has.
+    maddpg = ["--flight", "ideal", "--algo", "maddpg", "--set", "maddpg.warmup_episodes=0"]
+    for label, run in (("ideal", ["--flight", "ideal"]), ("ruckig", ["--flight", "ruckig"]), ("maddpg", maddpg)):
+        args = [*run, "--no-progress"]
         if quick:
             args += ["--ues", "4", "--uavs", "2", "--episode-length", "10", "--n-envs", "2", "--episodes", "2"]
         config = config_from_args(build_parser().parse_args(args))
@@ -312,9 +498,9 @@ def bench_train(quick: bool) -> dict[str, float]:
             result = trainer.run(stop_after_iterations=1)
             trainer.core.close()
         row = result.history[-1]
-        out[f"train.{flight}.env_steps_per_s"] = row["sps"]
+        out[f"train.{label}.env_steps_per_s"] = row["sps"]
         for share in ("env", "inference", "update"):
-            out[f"train.{flight}.share.{share}"] = row[f"{share}_share"]
+            out[f"train.{label}.share.{share}"] = row[f"{share}_share"]
     return out
 
 

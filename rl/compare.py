@@ -5,8 +5,9 @@ config.json's ``mappo`` fields; ``bmappo/ruckig/ue_actor=autoregressive``, say),
 differ in nothing but the seed; for each group the table gives, per
 figure, the mean and standard deviation over the group's seeds of each run's mean over its last
 ``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
-adds the uniform-random policy and the heuristic of ``mec.inspect``, evaluated on the same scenario and
-flight mode (``--baseline-episodes`` worlds, seeds 0..2), with progress on stderr. The convergence curves
+adds the baselines of ``rl.baselines``, the uniform-random policy, the heuristic of ``mec.inspect`` and the
+paper's Greedy (``mec.greedy``), evaluated on the same scenario and flight mode (``--baseline-episodes``
+worlds, seeds 0..2), with progress on stderr. The convergence curves
 themselves: ``python -m rl.plot RUN_DIR ... --out curves.png`` (the same grouping), or each run's TensorBoard
 scalars (``tensorboard --logdir runs``).
 """
@@ -29,6 +30,7 @@ from mec.core import EnvConfig
 from mec.progress import Progress
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
+from rl.maddpg import MaddpgConfig
 from rl.mappo import MappoConfig
 from rl.trainer import CONFIG, METRICS, evaluation_episode
 
@@ -54,10 +56,11 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
 def group_name(config: TrainConfig) -> str:
     """algorithm/flight mode, then each PPO setting (``mappo.*``) the run changed from its default, as
     ``field=value``: a variant (another UE actor, another lambda) is a row of its own, named by how to get
-    it with ``--set mappo.FIELD=VALUE``."""
+    it with ``--set mappo.FIELD=VALUE``; for MADDPG its own settings (``maddpg.*``) instead."""
     name = f"{config.algo.value}/{config.env.flight.value}"
-    default = to_jsonable(MappoConfig())
-    for key, value in to_jsonable(config.mappo).items():
+    own, default = (config.mappo, MappoConfig()) if config.algo.is_mappo else (config.maddpg, MaddpgConfig())
+    default = to_jsonable(default)
+    for key, value in to_jsonable(own).items():
         if value != default[key]:
             name += f"/{key}={','.join(map(str, value)) if isinstance(value, list) else value}"
     return name
@@ -127,7 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path, help="run folders of python -m rl.train")
     p.add_argument("--last", type=parse_count, default=20, help="training episodes averaged at the end of each run")
-    p.add_argument("--baselines", action="store_true", help="add the random policy and the heuristic")
+    p.add_argument(
+        "--baselines", action="store_true", help="add the random policy, the heuristic and Greedy (rl.baselines)"
+    )
     p.add_argument("--baseline-episodes", type=parse_count, default=20, help="worlds per baseline evaluation seed")
     p.add_argument("--json", action="store_true", help="print the groups as JSON instead of a table")
     add_progress_arguments(p)

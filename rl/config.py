@@ -17,6 +17,7 @@ from mec.config_upgrade import upgrade_train_document
 from mec.core import EnvConfig
 from mec.partition import PartitionRule
 from rl.distributions import PolicyDistribution
+from rl.maddpg import MaddpgConfig
 from rl.mappo import MappoConfig
 from uavflight.checks import require_enum, require_int_at_least
 from uavflight.fleet.config import FleetConfig
@@ -25,14 +26,24 @@ from uavflight.fleet.config import FleetConfig
 class Algo(Enum):
     """b-MAPPO (Beta policy, the paper's), Pure-MAPPO (Gaussian policy, clipped by the environment), or
     DRL+CVX: b-MAPPO learning association, trajectory and CPU, with rho set every slot by the convex step
-    (its env.partition is convex: mec.partition.PartitionRule)."""
+    (its env.partition is convex: mec.partition.PartitionRule), or MADDPG (deterministic actors, off-policy:
+    rl.maddpg)."""
 
     BMAPPO = "bmappo"
     MAPPO = "mappo"
     BMAPPO_CVX = "bmappo-cvx"
+    MADDPG = "maddpg"
+
+    @property
+    def is_mappo(self) -> bool:
+        """Whether rl.mappo learns it (rl.trainer.MappoLearner); MADDPG is rl.maddpg's."""
+        return self is not Algo.MADDPG
 
     @property
     def distribution(self) -> PolicyDistribution:
+        """The MAPPO actors' distribution; MADDPG's actors are deterministic and have none (ValueError)."""
+        if not self.is_mappo:
+            raise ValueError(f"algo {self.value} has deterministic actors: no policy distribution")
         return PolicyDistribution.GAUSSIAN if self is Algo.MAPPO else PolicyDistribution.BETA
 
     @property
@@ -48,7 +59,8 @@ class Device(Enum):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Everything a training run is: algorithm, budget, seed, environment, PPO hyper-parameters."""
+    """Everything a training run is: algorithm, budget, seed, environment, the learners' hyper-parameters
+    (``mappo`` for b-MAPPO, Pure-MAPPO and DRL+CVX, ``maddpg`` for MADDPG; each run reads its own)."""
 
     algo: Algo = Algo.BMAPPO
     episodes: int = 300  # paper Sec. V: Mt = 300 episodes (of params.scenario.num_slots = 200 steps)
@@ -65,6 +77,7 @@ class TrainConfig:
     # and a second process is how the second core helps (ignored in IDEAL mode).
     env: EnvConfig = field(default_factory=lambda: EnvConfig(fleet=FleetConfig(workers=2)))
     mappo: MappoConfig = field(default_factory=MappoConfig)
+    maddpg: MaddpgConfig = field(default_factory=MaddpgConfig)
 
     def __post_init__(self) -> None:
         require_enum(self, "algo", Algo)
@@ -82,6 +95,11 @@ class TrainConfig:
             raise ValueError(
                 f"TrainConfig.episodes = {self.episodes} is not a multiple of n_envs = {self.n_envs}: each "
                 f"iteration runs one episode in each of the n_envs worlds"
+            )
+        if self.algo is Algo.MADDPG and self.maddpg.buffer_episodes < self.n_envs:
+            raise ValueError(
+                f"TrainConfig.maddpg.buffer_episodes = {self.maddpg.buffer_episodes} is below n_envs = "
+                f"{self.n_envs}: the replay buffer must hold one iteration's episodes"
             )
 
     @property

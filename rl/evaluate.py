@@ -1,7 +1,8 @@
 """``python -m rl.evaluate``: evaluate a trained checkpoint (deterministic: Beta / Gaussian means) or a baseline.
 
 ``--checkpoint PATH`` evaluates the policy in the configuration it was trained in, or in the other flight
-mode with ``--flight``. ``--policy random|heuristic`` evaluates a baseline on the default scenario (or
+mode with ``--flight``. ``--policy random|heuristic|greedy`` evaluates a baseline (rl.baselines; greedy is
+mec.greedy, the paper's Greedy benchmark) on the default scenario (or
 ``--ues``/``--uavs``/``--flight``, or ``--config``/``--set`` reaching ``env.*``: mec.cli). The figures carry
 the names of the training metrics; ``--json`` prints them as one object (means over the episodes, and
 ``*_std``).
@@ -38,7 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--checkpoint", type=Path, help="a checkpoint.pt of python -m rl.train")
-    source.add_argument("--policy", choices=[b.value for b in Baseline], help="a baseline instead")
+    source.add_argument(
+        "--policy",
+        choices=[b.value for b in Baseline],
+        help="a baseline instead: uniform random actions, the heuristic, or the paper's Greedy (mec.greedy)",
+    )
     p.add_argument(
         "--episodes", type=parse_count, default=10, help="episodes (worlds of one batched episode), default 10"
     )

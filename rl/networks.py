@@ -28,15 +28,18 @@ class UeActorKind(Enum):
     AUTOREGRESSIVE = "autoregressive"
 
 
-def mlp(in_dim: int, hidden: tuple[int, ...], *, input_norm: bool = True) -> nn.Sequential:
-    """Feature trunk: LayerNorm on the input (unless input_norm is False), then Linear + tanh per width."""
+def mlp(
+    in_dim: int, hidden: tuple[int, ...], *, input_norm: bool = True, activation: type[nn.Module] = nn.Tanh
+) -> nn.Sequential:
+    """Feature trunk: LayerNorm on the input (unless input_norm is False), then Linear + activation (tanh
+    unless another is given) per width."""
     layers: list[nn.Module] = [nn.LayerNorm(in_dim)] if input_norm else []
     width = in_dim
     for h in hidden:
         linear = nn.Linear(width, h)
         nn.init.orthogonal_(linear.weight, gain=math.sqrt(2.0))
         nn.init.zeros_(linear.bias)
-        layers += [linear, nn.Tanh()]
+        layers += [linear, activation()]
         width = h
     return nn.Sequential(*layers)
 

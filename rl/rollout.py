@@ -19,6 +19,7 @@ from mec.controllers import SlotView
 from mec.core import MecCore
 from mec.episode_stats import EpisodeSummary
 from mec.partition import PartitionRule
+from rl.maddpg import MaddpgGroup
 from rl.mappo import MappoGroup
 
 
@@ -66,10 +67,16 @@ def env_ue_actions(actions: torch.Tensor, partition: PartitionRule) -> NDArray[n
 class PolicyController:
     """The two learning groups as a mec.controllers.Controller (stochastic for training, mean actions for
     evaluation): they act on their observations alone and leave the view unread. partition: the
-    environment's (EnvConfig.partition); with the convex one the UE group acts on the association only."""
+    environment's (EnvConfig.partition); with the convex one the UE group acts on the association only.
+    MADDPG's groups (rl.maddpg.MaddpgGroup) act the same way: their actors' actions, plus the exploration
+    noise they were trained with last unless deterministic."""
 
     def __init__(
-        self, ue: MappoGroup, uav: MappoGroup, deterministic: bool, partition: PartitionRule = PartitionRule.LEARNED
+        self,
+        ue: MappoGroup | MaddpgGroup,
+        uav: MappoGroup | MaddpgGroup,
+        deterministic: bool,
+        partition: PartitionRule = PartitionRule.LEARNED,
     ) -> None:
         self.ue, self.uav, self.deterministic, self.partition = ue, uav, deterministic, partition
 

@@ -1,4 +1,4 @@
-"""``python -m rl.train``: train b-MAPPO (or Pure-MAPPO) on the MEC environment.
+"""``python -m rl.train``: train b-MAPPO (or Pure-MAPPO, DRL+CVX, MADDPG: ``--algo``) on the MEC environment.
 
 With no option it trains b-MAPPO for 300 episodes of 200 slots on the paper's scenario with the paper's
 kinematics; ``--flight ruckig`` puts the whole flight chain in the loop. Every system parameter is
@@ -46,8 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--algo",
         choices=[a.value for a in Algo],
-        help="bmappo (Beta), mappo (Gaussian) or bmappo-cvx (b-MAPPO with rho from the convex step, DRL+CVX); "
-        f"default {default.algo.value}",
+        help="bmappo (Beta), mappo (Gaussian), bmappo-cvx (b-MAPPO with rho from the convex step, DRL+CVX) or "
+        f"maddpg (deterministic actors, replay buffer: rl.maddpg); default {default.algo.value}",
     )
     p.add_argument(
         "--flight",

@@ -1,9 +1,16 @@
-"""The training loop, top to bottom: rollouts in B worlds, GAE, PPO updates of both groups, metrics,
-checkpoints, and a deterministic evaluation at the end.
+"""The training loop, top to bottom: iterations of a learner in B worlds, metrics, checkpoints, and a
+deterministic evaluation at the end.
+
+The run folder's machinery (the lock, config.json, metrics.csv, TensorBoard, checkpoints, resume, interrupts,
+summary.json, the evaluation) is the Trainer's, the same for every algorithm; what an iteration does is the
+learner's (rl.learner.Learner), chosen by config.algo: MappoLearner here (a rollout, GAE and the PPO update
+of both groups: b-MAPPO, Pure-MAPPO, DRL+CVX) or rl.maddpg.MaddpgLearner (exploration, the replay buffer,
+off-policy updates).
 
 Reproducibility: iteration i resets the worlds with a seed derived from (seed, i), and the torch RNG
-state is saved with every checkpoint, so a run resumed from its checkpoint continues exactly as the
-uninterrupted run would have (the tests compare the two).
+state is saved with every checkpoint (with everything else the learner needs: optimisers, MADDPG's replay
+buffer), so a run resumed from its checkpoint continues exactly as the uninterrupted run would have (the
+tests compare the two).
 """
 
 from __future__ import annotations
@@ -36,8 +43,10 @@ from rl.checkpoint import (
     require_same_config,
     save_checkpoint,
 )
-from rl.config import Device, TrainConfig
+from rl.config import Algo, Device, TrainConfig
 from rl.gae import gae
+from rl.learner import IterationStats, Learner
+from rl.maddpg import MaddpgGroup, MaddpgLearner, build_maddpg_groups
 from rl.mappo import GroupBatch, MappoGroup, UpdateStats
 from rl.networks import AutoregressiveUeActor, UeActorKind
 from rl.rollout import GroupTrace, PolicyController, collect_rollout
@@ -125,6 +134,71 @@ def group_batch(group: MappoGroup, trace: GroupTrace, gamma: float, lam: float) 
     )
 
 
+class MappoLearner:
+    """The rl.learner.Learner of b-MAPPO, Pure-MAPPO and DRL+CVX: a rollout of both groups' policies in every
+    world, GAE, then the PPO update of each group."""
+
+    def __init__(self, config: TrainConfig, layout: Layout) -> None:
+        self.config = config
+        self.ue, self.uav = build_groups(config, layout)
+
+    def iteration(self, core: MecCore, iteration: int, seed: int) -> IterationStats:
+        cfg = self.config
+        rollout = collect_rollout(core, self.ue, self.uav, seed, cfg.mappo.reward_clip)
+        t1 = time.perf_counter()
+        losses: dict[str, float] = {}
+        torch.set_num_threads(cfg.update_threads)
+        try:
+            for name, group, trace, lam in (
+                ("ue", self.ue, rollout.ue, cfg.mappo.ue_lambda),
+                ("uav", self.uav, rollout.uav, cfg.mappo.gae_lambda),
+            ):
+                batch = group_batch(group, trace, cfg.mappo.gamma, lam)
+                stats = group.update(batch)
+                losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
+        finally:
+            torch.set_num_threads(cfg.rollout_threads)
+        update_s = time.perf_counter() - t1
+        return IterationStats(
+            rollout.episode, rollout.steps, rollout.times.env_s, rollout.times.inference_s, update_s, losses
+        )
+
+    def payload(self, resumable: bool) -> dict[str, Any]:
+        # Networks and optimisers are all of MAPPO's state, and small: both checkpoints hold the whole of it.
+        return {
+            "ue": self.ue.state_dict(),
+            "uav": self.uav.state_dict(),
+            "ue_opt": {"actor": self.ue.actor_opt.state_dict(), "critic": self.ue.critic_opt.state_dict()},
+            "uav_opt": {"actor": self.uav.actor_opt.state_dict(), "critic": self.uav.critic_opt.state_dict()},
+        }
+
+    def load_payload(self, payload: dict[str, Any]) -> None:
+        self.ue.load_state_dict(payload["ue"])
+        self.uav.load_state_dict(payload["uav"])
+        self.ue.actor_opt.load_state_dict(payload["ue_opt"]["actor"])
+        self.ue.critic_opt.load_state_dict(payload["ue_opt"]["critic"])
+        self.uav.actor_opt.load_state_dict(payload["uav_opt"]["actor"])
+        self.uav.critic_opt.load_state_dict(payload["uav_opt"]["critic"])
+
+
+def make_learner(config: TrainConfig, layout: Layout) -> Learner:
+    """The learner of config.algo (the module docstring)."""
+    if config.algo is Algo.MADDPG:
+        return MaddpgLearner(config, layout)
+    return MappoLearner(config, layout)
+
+
+#: A trained group as a checkpoint gives it back (load_policy): MAPPO's or MADDPG's.
+PolicyGroup = MappoGroup | MaddpgGroup
+
+
+def policy_groups(config: TrainConfig, layout: Layout) -> tuple[PolicyGroup, PolicyGroup]:
+    """The two groups of config.algo, untrained: what a checkpoint's "ue" and "uav" load into."""
+    if config.algo is Algo.MADDPG:
+        return build_maddpg_groups(config, layout)
+    return build_groups(config, layout)
+
+
 @dataclass
 class TrainResult:
     out_dir: Path
@@ -187,7 +261,8 @@ class Trainer:
             torch.set_num_threads(config.rollout_threads)
             self.core = MecCore(config.env, num_worlds=config.n_envs)
             seed_everything(config.seed)
-            self.ue, self.uav = build_groups(config, self.core.layout)
+            self.learner = make_learner(config, self.core.layout)
+            self.ue, self.uav = self.learner.ue, self.learner.uav
             self.history: list[dict[str, float]] = []
             self.start_iteration = 0
             self.best_reward = -float("inf")
@@ -210,14 +285,13 @@ class Trainer:
             self.core.close()
 
     # -- checkpoints -----------------------------------------------------------------------------------
-    def _payload(self, iteration: int) -> dict[str, Any]:
+    def _payload(self, iteration: int, resumable: bool = True) -> dict[str, Any]:
+        """The checkpoint after `iteration` iterations; resumable=False leaves out what only a resume needs
+        where the learner has that much (MADDPG's replay buffer: checkpoint_best.pt is for evaluation)."""
         return {
             "config_json": self.config.to_json(),
             "iteration": iteration,
-            "ue": self.ue.state_dict(),
-            "uav": self.uav.state_dict(),
-            "ue_opt": {"actor": self.ue.actor_opt.state_dict(), "critic": self.ue.critic_opt.state_dict()},
-            "uav_opt": {"actor": self.uav.actor_opt.state_dict(), "critic": self.uav.critic_opt.state_dict()},
+            **self.learner.payload(resumable),
             "torch_rng": torch.get_rng_state(),
             "history": self.history,
             "best_reward": self.best_reward,
@@ -227,12 +301,7 @@ class Trainer:
         payload = load_checkpoint(path)
         require_same_config(checkpoint_config(payload, path), self.config, path, int(payload["iteration"]))
         try:
-            self.ue.load_state_dict(payload["ue"])
-            self.uav.load_state_dict(payload["uav"])
-            self.ue.actor_opt.load_state_dict(payload["ue_opt"]["actor"])
-            self.ue.critic_opt.load_state_dict(payload["ue_opt"]["critic"])
-            self.uav.actor_opt.load_state_dict(payload["uav_opt"]["actor"])
-            self.uav.critic_opt.load_state_dict(payload["uav_opt"]["critic"])
+            self.learner.load_payload(payload)
             torch.set_rng_state(payload["torch_rng"])
         except (KeyError, RuntimeError, ValueError) as exc:
             raise CheckpointError(f"checkpoint {path}: its networks do not fit this configuration: {exc}") from None
@@ -278,10 +347,13 @@ class Trainer:
                     self.history.extend(rows)
                     self._log(writer, progress, rows)
                     mean_reward = float(np.mean([r["ue_reward"] for r in rows]))
+                    # The best reward is updated before checkpoint.pt is written, so a resumed run compares
+                    # against the same best as the uninterrupted one and rewrites checkpoint_best.pt as it would.
+                    better = mean_reward > self.best_reward
+                    self.best_reward = max(self.best_reward, mean_reward)
                     save_checkpoint(self.out_dir / CHECKPOINT, self._payload(iteration + 1))
-                    if mean_reward > self.best_reward:
-                        self.best_reward = mean_reward
-                        save_checkpoint(self.out_dir / BEST_CHECKPOINT, self._payload(iteration + 1))
+                    if better:
+                        save_checkpoint(self.out_dir / BEST_CHECKPOINT, self._payload(iteration + 1, resumable=False))
                     write_bytes_atomic(self.out_dir / METRICS, _metrics_csv(self.history))
         finally:
             progress.close()
@@ -309,33 +381,18 @@ class Trainer:
 
     def _iteration(self, iteration: int) -> list[dict[str, float]]:
         cfg = self.config
+        assert self.core is not None
         t0 = time.perf_counter()
-        rollout = collect_rollout(
-            self.core, self.ue, self.uav, derived_seed(cfg.seed, iteration), cfg.mappo.reward_clip
-        )
-        t1 = time.perf_counter()
-        losses: dict[str, float] = {}
-        torch.set_num_threads(cfg.update_threads)
-        try:
-            for name, group, trace, lam in (
-                ("ue", self.ue, rollout.ue, cfg.mappo.ue_lambda),
-                ("uav", self.uav, rollout.uav, cfg.mappo.gae_lambda),
-            ):
-                batch = group_batch(group, trace, cfg.mappo.gamma, lam)
-                stats = group.update(batch)
-                losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
-        finally:
-            torch.set_num_threads(cfg.rollout_threads)
-        t2 = time.perf_counter()
-        wall = t2 - t0
+        stats = self.learner.iteration(self.core, iteration, derived_seed(cfg.seed, iteration))
+        wall = time.perf_counter() - t0
         timings = {
-            "sps": rollout.steps * cfg.n_envs / wall,
+            "sps": stats.steps * cfg.n_envs / wall,
             "wall_s": wall,
-            "env_share": rollout.times.env_s / wall,
-            "inference_share": rollout.times.inference_s / wall,
-            "update_share": (t2 - t1) / wall,
+            "env_share": stats.env_s / wall,
+            "inference_share": stats.inference_s / wall,
+            "update_share": stats.update_s / wall,
         }
-        return _episode_rows(rollout.episode, iteration, cfg, timings, losses)
+        return _episode_rows(stats.episode, iteration, cfg, timings, stats.losses)
 
     def evaluate(self, episodes: int | None = None) -> dict[str, Any]:
         """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
@@ -412,12 +469,13 @@ def evaluation_episode(
         core.close()
 
 
-def load_policy(path: Path) -> tuple[TrainConfig, MappoGroup, MappoGroup]:
-    """The config and both groups of a checkpoint, for evaluation or export."""
+def load_policy(path: Path) -> tuple[TrainConfig, PolicyGroup, PolicyGroup]:
+    """The config and both groups of a checkpoint, for evaluation or export: MappoGroups, or MaddpgGroups for
+    a MADDPG run; rl.rollout.PolicyController acts with either."""
     payload = load_checkpoint(path)
     config = checkpoint_config(payload, path)
     # The networks' sizes come from the layout alone: no environment (nor its flight workers) is built.
-    ue, uav = build_groups(config, Layout.of(config.env.params))
+    ue, uav = policy_groups(config, Layout.of(config.env.params))
     try:
         ue.load_state_dict(payload["ue"])
         uav.load_state_dict(payload["uav"])

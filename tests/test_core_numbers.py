@@ -6,9 +6,10 @@ worker thread, every array built the plain way), and the fast core reproduced th
 (mec.streams, uavflight.streams) and the channel has one numeric path for every batch size; the
 figures below were re-recorded then, with this core and the loop of ``_run`` below, and are what it
 must keep giving. The episodes keep the UAVs well inside the region (accelerations of at most ~0.5
-m/s^2), so a geofence never acts on them. The tolerance (1e-12 relative) only leaves room for another
-CPU's SIMD rounding. A change of the model or of uavflight's ideal kinematics or power model changes
-them; re-record them then, saying why.
+m/s^2), so a geofence never acts on them, and no pair comes close enough for the separation guard
+(issue 17) to act: its count joined the figures at 0 and changed no other number. The tolerance (1e-12
+relative) only leaves room for another CPU's SIMD rounding. A change of the model or of uavflight's
+ideal kinematics or power model changes them; re-record them then, saying why.
 
 Also here: the worker thread changes no number (the same episode with and without it), a reset
 while it works ahead, and observations handed out as fresh arrays.
@@ -45,6 +46,7 @@ PINNED = {
         "collisions": 0.0,
         "region_exits": 0.0,
         "fence_interventions": 0.0,
+        "separation_interventions": 0.0,
         "ue_reward": -4.016356679733901,
         "uav_reward": -3.255183756033202,
         "csi_error_exceeded": 0.0,
@@ -74,6 +76,7 @@ PINNED = {
         "collisions": 0.0,
         "region_exits": 0.0,
         "fence_interventions": 0.0,
+        "separation_interventions": 0.0,
         "ue_reward": -3.9643674752518088,
         "uav_reward": -3.14925203538699,
         "csi_error_exceeded": 0.0,

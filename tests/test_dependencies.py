@@ -18,6 +18,9 @@ PACKAGES = ("uavflight", "mec", "rl", "missions")
 DECLARED_AHEAD = {"jsbsim"}
 # Needed through another package's import: torch.utils.tensorboard writes through the tensorboard package.
 INDIRECT = {"torch.utils.tensorboard": "tensorboard"}
+# Optional extras whose packages the code imports only where they are needed, with a clear error without them
+# (rl.experiments' Ray executor: "pip install -e '.[cluster]'").
+OPTIONAL_EXTRAS = ("cluster",)
 
 
 def _imported_modules() -> set[str]:
@@ -42,6 +45,12 @@ def _declared_runtime() -> set[str]:
     return {_normalise(re.split(r"[<>=!~;\[ ]", r, maxsplit=1)[0]) for r in runtime}
 
 
+def _declared_optional() -> set[str]:
+    requires = metadata.requires("uavmec") or []
+    optional = [r for r in requires if any(re.search(rf"extra == ['\"]{e}['\"]", r) for e in OPTIONAL_EXTRAS)]
+    return {_normalise(re.split(r"[<>=!~;\[ ]", r, maxsplit=1)[0]) for r in optional}
+
+
 def _needed_distributions() -> set[str]:
     by_module = metadata.packages_distributions()
     needed = set()
@@ -57,7 +66,7 @@ def _needed_distributions() -> set[str]:
 
 
 def test_every_import_is_declared() -> None:
-    missing = _needed_distributions() - _declared_runtime()
+    missing = _needed_distributions() - _declared_runtime() - _declared_optional()
     assert not missing, f"imported at run time but not in pyproject.toml's dependencies: {sorted(missing)}"
 
 

@@ -11,6 +11,7 @@ import ruckig
 from hypothesis import given
 from hypothesis import strategies as st
 
+from uavflight.guidance import planner as planner_module
 from uavflight.guidance.limits import REFERENCE_CHECKS, KinematicLimits, Quantity, validate_trajectory
 from uavflight.guidance.planner import (
     ADMISSIBLE_REL_TOL,
@@ -501,9 +502,18 @@ class _FailingGenerator:
 
 
 @pytest.mark.parametrize("raise_error", [False, True])
-def test_a_ruckig_failure_names_the_uav_and_its_input(raise_error: bool) -> None:
+def test_a_ruckig_failure_names_the_uav_and_its_input(raise_error: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     planner = JerkLimitedPlanner(3, LIMITS)
     planner.reset(np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]), np.array([[0, 0], [2.0, -1.0], [0, 0]]))
+    # The UAVs are planned in one ruckig calculation; when it fails they are planned one by one, so that the
+    # error names the UAV: fail the batch, then the second UAV's own plan.
+    batch = planner_module._batch_solver
+
+    def failing_batch(num_uavs: int) -> tuple:
+        otg, inp, traj = batch(num_uavs)
+        return _FailingGenerator(otg, 1, raise_error), inp, traj
+
+    monkeypatch.setattr(planner_module, "_batch_solver", failing_batch)
     planner._otg = _FailingGenerator(planner._otg, 2, raise_error)  # the second UAV's plan
     with pytest.raises(RuntimeError) as info:
         planner.plan_slot(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]]))

@@ -36,6 +36,9 @@ def test_bench_quick_prints_every_section_as_json():
         "flight.ideal.uav_slots_per_s",
         "flight.ruckig.uav_slots_per_s",
         "flight.ruckig.share.mavlink",
+        "flight.compile_s",
+        "flight.physics.numba_ms_per_slot",
+        "flight.physics.numpy_ms_per_slot",
         "flight.ruckig.tracking_p95_m",
         "flight.ruckig.estimate_error_rms_m",
         "mec.model.b1.world_slots_per_s",
@@ -43,6 +46,8 @@ def test_bench_quick_prints_every_section_as_json():
         "env.ruckig.b2.world_slots_per_s",
         "train.ruckig.env_steps_per_s",
         "train.ideal.share.update",
+        "train.maddpg.env_steps_per_s",
+        "train.maddpg.share.update",
     ):
         assert figures[key] > 0, key
     shares = [figures[f"flight.ruckig.share.{k}"] for k in ("ruckig", "mavlink", "physics", "filter")]
@@ -91,7 +96,7 @@ def test_compare_builds_the_table_with_baselines(tmp_path, run_main):
     proc = run_main(compare.main, *runs, "--last", "2", "--baselines", "--baseline-episodes", "1", "--json")
     assert proc.returncode == 0, proc.stderr
     groups = json.loads(proc.stdout)
-    assert set(groups) == {"bmappo/ideal", "random/ideal", "heuristic/ideal"}
+    assert set(groups) == {"bmappo/ideal", "random/ideal", "heuristic/ideal", "greedy/ideal"}
     assert len(groups["bmappo/ideal"]) == 2 and len(groups["heuristic/ideal"]) == 3
     proc = run_main(compare.main, *runs, "--last", "2")
     assert "| bmappo/ideal | 2 |" in proc.stdout

@@ -1,5 +1,6 @@
 """Whole episodes in RUCKIG mode through the uavflight validator: the reference within the limits, the
-flight within the tracking tolerance, and separation losses reported and paid for."""
+flight within the tracking tolerance, and separation losses reported and paid for (with the separation guard
+off; tests/test_separation.py flies the same course with it on)."""
 
 import numpy as np
 import pytest
@@ -8,14 +9,16 @@ from mec.core import EnvConfig, MecCore
 from mec.params import ScenarioParams, SystemParams
 from uavflight.fleet.config import FleetConfig, FlightMode
 from uavflight.guidance.limits import REFERENCE_CHECKS, Quantity, validate_trajectory
+from uavflight.guidance.separation import SeparationMode, SeparationParams
 
 PARAMS = SystemParams(scenario=ScenarioParams(num_ues=4, num_uavs=3, num_slots=25))
 DENSE = np.linspace(0.0, 1.0, 101)[:-1]  # 100 Hz within each slot
 
 
-def fly(uav_actions, seed=0, start_xy=None):
+def fly(uav_actions, seed=0, start_xy=None, separation=SeparationMode.PAIRS):
     """Run one episode with the given UAV action function; collect reference and flight samples."""
-    core = MecCore(EnvConfig(params=PARAMS, fleet=FleetConfig(mode=FlightMode.RUCKIG)))
+    fleet = FleetConfig(mode=FlightMode.RUCKIG, separation=SeparationParams(mode=separation))
+    core = MecCore(EnvConfig(params=PARAMS, fleet=fleet))
     core.reset(seed)
     if start_xy is not None:
         core.fleet.reset(start_xy[None], seed=seed)
@@ -71,19 +74,22 @@ def test_reference_and_flight_are_valid(policy):
     assert report.extremes[Quantity.TRACKING] < PARAMS.flight.tracking_tolerance_m
 
 
+def head_on(n, rng):
+    """UAVs 0 and 1 (200 m apart on the x axis) fly at each other for 3 slots; UAV 2 stays away."""
+    a = np.zeros((1, 3, 7))
+    a[..., 2:] = 1.0
+    if n < 3:
+        a[0, 0, :2] = (1.0, 0.0)  # east at a_max
+        a[0, 1, :2] = (1.0, 0.5)  # west at a_max
+    return a
+
+
+HEAD_ON_START = np.array([[400.0, 500.0], [600.0, 500.0], [100.0, 100.0]])
+
+
 def test_a_collision_course_is_reported_and_penalised():
-    # UAVs 0 and 1 start 200 m apart on the x axis and fly at each other; UAV 2 stays away.
-    start = np.array([[400.0, 500.0], [600.0, 500.0], [100.0, 100.0]])
-
-    def head_on(n, rng):
-        a = np.zeros((1, 3, 7))
-        a[..., 2:] = 1.0
-        if n < 3:
-            a[0, 0, :2] = (1.0, 0.0)  # east at a_max
-            a[0, 1, :2] = (1.0, 0.5)  # west at a_max
-        return a
-
-    _, (ft, fp, _), penalty = fly(head_on, start_xy=start)
+    # Without the separation guard the pair passes through each other.
+    _, (ft, fp, _), penalty = fly(head_on, start_xy=HEAD_ON_START, separation=SeparationMode.NONE)
     report = validate_trajectory(ft, fp, PARAMS.flight, checks=frozenset({Quantity.SEPARATION}))
     close = report.of(Quantity.SEPARATION)
     assert close, "the head-on pass was not reported"

@@ -25,6 +25,7 @@ from uavflight.ground.station import GroundStation
 from uavflight.guidance.fence import FenceMode, fence_command, intended_position
 from uavflight.guidance.limits import KinematicLimits
 from uavflight.guidance.planner import JerkLimitedPlanner
+from uavflight.mavlink.codec import MavlinkCodec
 from uavflight.mavlink.links import MemoryPipe
 from uavflight.mavlink.tlog import TlogWriter
 from uavflight.vehicle.dynamics import FlightRecord
@@ -82,6 +83,8 @@ class FlightChain:
         self.close()
         self._pipes = [MemoryPipe() for _ in range(self.n)]
         signing = cfg.signing()
+        # a recorded chain (a tlog: pymavlink's) speaks through pymavlink on both sides, as a signed one does
+        codec = cfg.codec if self.recorder is None else MavlinkCodec.PYMAVLINK
         self.vehicles = SimulatedMultirotors(
             [p.vehicle for p in self._pipes],
             self.sysids,
@@ -93,6 +96,8 @@ class FlightChain:
             boot_time_us=cfg.start_time_us,
             seed=seeds,
             signing=signing,
+            codec=codec,
+            kernel=cfg.vehicle_kernel,
         )
         self.ground = GroundStation(
             [p.ground for p in self._pipes],
@@ -101,6 +106,7 @@ class FlightChain:
             boot_time_us=cfg.start_time_us,
             signing=signing,
             recorder=self.recorder,
+            codec=codec,
         )
         self.planner.reset(uav_xy_m)
         start_ned = xyz_to_ned(np.column_stack((uav_xy_m, np.full(self.n, self.limits.altitude_m))))
@@ -158,8 +164,12 @@ class FlightChain:
         record = self._record
         record.clear()
         self.vehicles.dynamics.record_state(record)
-        altitude = np.full((self.n, 1), self.limits.altitude_m)
-        zeros = np.zeros((self.n, 1))
+        # The slot's setpoints in NED at once, (n, S, 3) each; the ground sends column sp_index at its instant.
+        count = ref.pos_xy_m.shape[1]
+        altitude, zeros = np.full((self.n, count, 1), self.limits.altitude_m), np.zeros((self.n, count, 1))
+        sp_pos = xyz_to_ned(np.concatenate((ref.pos_xy_m, altitude), axis=-1))
+        sp_vel = xyz_to_ned(np.concatenate((ref.vel_xy_mps, zeros), axis=-1))
+        sp_acc = xyz_to_ned(np.concatenate((ref.accel_xy_mps2, zeros), axis=-1))
         sp_index, step = 0, s0
         while True:
             next_sp = s0 + sp_index * self._sp_steps
@@ -170,11 +180,8 @@ class FlightChain:
             if self._next_telemetry_step() <= step:
                 self._telemetry_at(step)
             if step == next_sp and step < end:
-                pos = xyz_to_ned(np.hstack((ref.pos_xy_m[:, sp_index], altitude)))
-                vel = xyz_to_ned(np.hstack((ref.vel_xy_mps[:, sp_index], zeros)))
-                acc = xyz_to_ned(np.hstack((ref.accel_xy_mps2[:, sp_index], zeros)))
                 t_us = self.config.start_time_us + step * self._dt_us
-                self.ground.send_setpoints(t_us, pos, vel, acc)
+                self.ground.send_setpoints(t_us, sp_pos[:, sp_index], sp_vel[:, sp_index], sp_acc[:, sp_index])
                 self.vehicles.receive(t_us)
                 sp_index += 1
             if step >= end and self._next_telemetry_step() > end:
@@ -239,8 +246,8 @@ class FlightChain:
     def link_counts(self) -> dict[str, NDArray]:
         """Per-UAV counters of both sides of the links (n,) each."""
         v, g = self.vehicles.counts, self.ground.counts
-        vehicle_stats = [e.stats for e in self.vehicles.endpoints]
-        ground_stats = [e.stats for e in self.ground.endpoints]
+        vehicle_stats = self.vehicles.link_stats()
+        ground_stats = self.ground.link_stats()
         return {
             "setpoints_accepted": v.setpoints_accepted.copy(),
             "setpoints_foreign": v.foreign.copy(),

@@ -14,10 +14,12 @@ from uavflight.checks import require_enum, require_int_at_least, require_positiv
 from uavflight.frames import GeoHome
 from uavflight.ground.estimator import EstimatorParams
 from uavflight.guidance.fence import FenceParams
+from uavflight.guidance.separation import SeparationParams
+from uavflight.mavlink.codec import MavlinkCodec
 from uavflight.mavlink.signing import SIGNING_EPOCH_UNIX_US, SigningConfig
 from uavflight.vehicle.battery import BatteryParams
 from uavflight.vehicle.multirotor import TelemetryRates
-from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.params import MultirotorParams, VehicleKernel
 from uavflight.vehicle.wind import WindParams
 
 #: 2025-01-01T00:00:00Z in Unix microseconds: the simulated clock's origin (MAVLink signing needs a
@@ -42,6 +44,8 @@ class FleetConfig:
     vehicle: MultirotorParams = field(default_factory=MultirotorParams)
     wind: WindParams = field(default_factory=WindParams)
     fence: FenceParams = field(default_factory=FenceParams)
+    # The ground's separation guard, in both flight modes (uavflight.guidance.separation; the fleet runs it).
+    separation: SeparationParams = field(default_factory=SeparationParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     home: GeoHome = field(default_factory=GeoHome)
@@ -52,9 +56,19 @@ class FleetConfig:
     # per-frame pymavlink work under the GIL, so a second process is how a second core helps. Every
     # world draws from its own streams (uavflight.streams), so the number of workers changes no number.
     workers: int = 1
+    # Who packs and parses the frames on the in-memory links: the compiled codec writes the bytes pymavlink
+    # writes, for every link of a process in one call (uavflight.mavlink.codec); signed or recorded chains
+    # speak through pymavlink whatever this says.
+    codec: MavlinkCodec = MavlinkCodec.COMPILED
+    # What steps the vehicles' physics: the compiled kernel (uavflight.vehicle.kernel, every vehicle of a
+    # process and every step between two events in one call), or numpy, its reference; the same flight to
+    # rounding (1e-12 m), the numpy one kept for tests and rl.bench's before-and-after.
+    vehicle_kernel: VehicleKernel = VehicleKernel.NUMBA
 
     def __post_init__(self) -> None:
         require_enum(self, "mode", FlightMode)
+        require_enum(self, "codec", MavlinkCodec)
+        require_enum(self, "vehicle_kernel", VehicleKernel)
         require_positive(self, ("setpoint_rate_hz",))
         require_int_at_least(self, "start_time_us", SIGNING_EPOCH_UNIX_US)
         require_int_at_least(self, "workers", 1)
@@ -63,6 +77,7 @@ class FleetConfig:
             ("vehicle", MultirotorParams),
             ("wind", WindParams),
             ("fence", FenceParams),
+            ("separation", SeparationParams),
             ("estimator", EstimatorParams),
             ("battery", BatteryParams),
             ("home", GeoHome),

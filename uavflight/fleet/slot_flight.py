@@ -23,6 +23,12 @@ class SlotFlight:
     only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
     would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
     what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.guidance.fence).
+    The separation guard (uavflight.guidance.separation) runs in the Fleet, which fills the last two (a
+    backend alone leaves them None): deconflicted (B, M), the guard changed the UAV's command;
+    unguarded_xy_m (B, M, 2), the end position moved by what the guard took from the command, on the
+    paper's kinematics (+ (a_commanded - a_flown) delta^2 / 2; the end position itself where the guard did
+    not act), what the collision penalty scores. intended_xy_m, from the Fleet, is that of the command
+    as the agent gave it.
     """
 
     pos_xyz_m: NDArray[np.float64]
@@ -39,6 +45,8 @@ class SlotFlight:
     fenced: NDArray[np.bool_]
     reference: SlotReference | None = None
     failsafe_active: NDArray[np.bool_] | None = None
+    deconflicted: NDArray[np.bool_] | None = None
+    unguarded_xy_m: NDArray[np.float64] | None = None
 
     @classmethod
     def concatenate(cls, parts: list[SlotFlight]) -> SlotFlight:

@@ -40,12 +40,17 @@ perpendicular acceleration; ADMISSIBLE refuses that state, and the planner slows
 
 Evaluation. Each plan's profiles (trajectory.profiles[0][dof]: a brake pre-profile of 2 phases, then 7
 constant-jerk phases, then constant acceleration, as ruckig's at_time composes them) are read once and
-evaluated with numpy over all UAVs at once.
+evaluated over all UAVs at once. ruckig plans up to _RUCKIG_BATCH_UAVS UAVs in one calculation, their axes
+as the degrees of freedom of one Ruckig, each axis on its own: the profiles are those of one calculation per
+UAV, with a third of the Python calls. The array work around it (box frames, profiles, their evaluation,
+the admissible set and the speed check) runs compiled (``profile_kernel``); this module's numpy functions
+are its reference.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 
@@ -53,6 +58,7 @@ import numpy as np
 import ruckig
 from numpy.typing import ArrayLike, NDArray
 
+from uavflight.guidance import profile_kernel
 from uavflight.guidance.limits import KinematicLimits
 
 #: Relative slack on v_max for the admissible set and for accepting a plan. ruckig and the frame rotation
@@ -76,6 +82,14 @@ _BETA_MIN_RAD = 1e-3
 # within 1/16 (6 %) of the commanded velocity change.
 _SHRINK_STEPS = 16
 
+# UAVs planned by one ruckig calculation: their axes as the degrees of freedom of one Ruckig, each axis
+# time-optimal on its own (Synchronization.No), so every axis gets the profile it gets alone, bit for bit
+# (tests/test_planner_batch.py). Per UAV that is 5 Python calls instead of 15 (the inputs, the calculation
+# and the profile list are shared; each axis's phase lengths and jerks are read one call each). Measured per
+# UAV (calculation alone, in C++): 0.6 us alone, 0.37 us in 20, 0.42 us in 100, 4.6 us in 400 (ruckig's
+# synchronisation step grows with the square of the axes), hence batches of at most this many.
+_RUCKIG_BATCH_UAVS = 32
+
 # The s = 0 plan (the acceleration ramp) is within v_max by construction; a computed peak beyond this
 # relative slack is a bug, not rounding, and raises.
 _FALLBACK_REL_TOL = 1e-9
@@ -86,6 +100,10 @@ _PIECES = 10
 _ROW = 18
 
 _RESULT_OK = (ruckig.Result.Working, ruckig.Result.Finished)
+
+# The cube roots of unity as _cubic_roots computes them, as (3, 2) x, y for the compiled speed check.
+_UNITY = np.exp(2j * np.pi * np.arange(3) / 3)
+_UNITY_XY = np.stack((_UNITY.real, _UNITY.imag), axis=-1)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -252,6 +270,30 @@ def _profile_row(profile: ruckig.Profile) -> list[float]:
     if brake.duration > 0.0:
         return [*brake.t, *profile.t, *brake.j, *profile.j]
     return [0.0, 0.0, *profile.t, 0.0, 0.0, *profile.j]
+
+
+_SOLVERS = threading.local()
+
+
+def _batch_solver(num_uavs: int) -> tuple[ruckig.Ruckig, ruckig.InputParameter, ruckig.Trajectory]:
+    """A Ruckig with its input and trajectory for the 2 num_uavs axes of num_uavs plans: the velocity
+    interface, each axis on its own (Synchronization.No: time synchronisation fails on near-identical axes,
+    durations 1 ulp apart, "error in step 2"; proportional axes, as from rest or in the acceleration ramp,
+    end together anyway), from the box frame's origin to zero acceleration. Made once per size and thread,
+    and reused (ruckig's objects must not be shared between threads)."""
+    cache = getattr(_SOLVERS, "by_size", None)
+    if cache is None:
+        cache = _SOLVERS.by_size = {}
+    solver = cache.get(num_uavs)
+    if solver is None:
+        dofs = 2 * num_uavs
+        otg, inp, traj = ruckig.Ruckig(dofs), ruckig.InputParameter(dofs), ruckig.Trajectory(dofs)
+        inp.control_interface = ruckig.ControlInterface.Velocity
+        inp.synchronization = ruckig.Synchronization.No
+        inp.current_position = [0.0] * dofs
+        inp.target_acceleration = [0.0] * dofs
+        solver = cache[num_uavs] = (otg, inp, traj)
+    return solver
 
 
 def _turning_time(acc: NDArray, jerk: NDArray, length: NDArray) -> NDArray:
@@ -458,7 +500,10 @@ class SlotReference:
         tol = SAMPLE_TIME_REL_TOL * self.slot_s
         if t.size and (t.min() < -tol or t.max() > self.slot_s + tol):
             raise ValueError(f"times_s must lie in [0, slot_s={self.slot_s}], got [{t.min()}, {t.max()}]")
-        pos, vel, acc = _unturn(self._turn, np.stack(self._profiles.at(t), axis=1))
+        coef = np.ascontiguousarray(self._profiles.coef)
+        states = np.empty((3, coef.shape[0], t.size, coef.shape[1]))
+        profile_kernel.evaluate(coef, np.ascontiguousarray(t), states)  # JerkProfiles.at, bit for bit
+        pos, vel, acc = _unturn(self._turn, states.transpose(1, 0, 2, 3))
         return self._origin_xy_m[:, None, :] + pos, vel, acc
 
 
@@ -497,6 +542,10 @@ class JerkLimitedPlanner:
     num_uavs: N, all UAVs of all worlds flattened. slot_s * setpoint_rate_hz must be a whole number.
     """
 
+    #: The array work (box frames, profiles, their evaluation and checks) compiled (profile_kernel), or as
+    #: this module's numpy functions, the reference the tests hold it to.
+    _compiled = True
+
     def __init__(
         self, num_uavs: int, limits: KinematicLimits, slot_s: float = 1.0, setpoint_rate_hz: float = 10.0
     ) -> None:
@@ -523,19 +572,9 @@ class JerkLimitedPlanner:
         self._times_s = np.arange(count) / self.setpoint_rate_hz
         self._eval_times_s = np.append(self._times_s, self.slot_s)
         self._speed_lim_mps = limits.speed_max_mps * (1.0 + ADMISSIBLE_REL_TOL)
-        # One ruckig generator, input and trajectory, reused: each profile is read out right after its
-        # calculation. Measured per plan (calculate + profiles): reused 2.3 us, one set per UAV 2.3 us,
-        # new objects per plan 5.2 us; reuse also serves any number of shrink candidates.
-        self._otg = ruckig.Ruckig(2)
-        self._input = ruckig.InputParameter(2)
-        self._input.control_interface = ruckig.ControlInterface.Velocity
-        # Each axis time-optimal on its own: time synchronisation (step 2) fails on near-identical axes
-        # (durations 1 ulp apart: "error in step 2"), and proportional axes, as from rest or in the
-        # acceleration ramp, end together anyway, so the path is straight where it matters.
-        self._input.synchronization = ruckig.Synchronization.No
-        self._input.current_position = [0.0, 0.0]  # plans run from the box frame's origin
-        self._input.target_acceleration = [0.0, 0.0]
-        self._trajectory = ruckig.Trajectory(2)
+        # Plans are calculated in batches (_solve); one UAV at a time only to name a UAV whose plan fails.
+        # The ruckig objects are reused (new ones per plan cost twice the calculation).
+        self._otg, self._input, self._trajectory = _batch_solver(1)
         self._pos: NDArray | None = None
         self._vel: NDArray | None = None
         self._acc: NDArray | None = None
@@ -557,7 +596,7 @@ class JerkLimitedPlanner:
         acc = (
             np.zeros_like(pos) if accel_xy_mps2 is None else self._checked_xy("accel_xy_mps2", accel_xy_mps2)
         )
-        ok = admissible_mask(vel, acc, self.limits)
+        ok = self._admissible(vel, acc)
         if not ok.all():
             m = int(np.flatnonzero(~ok)[0])
             lim = self.limits
@@ -663,12 +702,36 @@ class JerkLimitedPlanner:
         plans.put(rows, trial.take(np.arange(m) * c + best))
         return grid[best]
 
+    def _admissible(self, vel: NDArray, acc: NDArray) -> NDArray[np.bool_]:
+        """(m,) admissible_mask of the states (v, a), (m, 2) each."""
+        if not self._compiled:
+            return admissible_mask(vel, acc, self.limits)
+        lim = self.limits
+        ok = np.empty(len(vel), dtype=np.bool_)
+        profile_kernel.admissible(
+            np.ascontiguousarray(vel, dtype=np.float64),
+            np.ascontiguousarray(acc, dtype=np.float64),
+            lim.accel_max_mps2 * (1.0 + ADMISSIBLE_REL_TOL),
+            lim.speed_max_mps * (1.0 + ADMISSIBLE_REL_TOL),
+            lim.jerk_max_mps3,
+            ok,
+        )
+        return ok
+
     def _acceptable(self, plans: _Plans) -> NDArray[np.bool_]:
         """(m,) the state at slot_s admissible and the whole plan within v_max (norms: any frame does)."""
-        ok = admissible_mask(plans.vel[:, -1], plans.acc[:, -1], self.limits)
+        ok = self._admissible(plans.vel[:, -1], plans.acc[:, -1])
+        if not self._compiled:
+            rows = np.flatnonzero(ok)
+            if rows.size:
+                ok[rows] = plans.profiles.take(rows).speed_within(self._speed_lim_mps)
+            return ok
         rows = np.flatnonzero(ok)
         if rows.size:
-            ok[rows] = plans.profiles.take(rows).speed_within(self._speed_lim_mps)
+            within = np.empty(rows.size, dtype=np.bool_)
+            limit_sq = self._speed_lim_mps * self._speed_lim_mps
+            profile_kernel.speed_within(plans.profiles.coef[rows], limit_sq, _UNITY_XY, within)
+            ok[rows] = within
         return ok
 
     def _plan(self, rows: NDArray, vel: NDArray, acc: NDArray, target: NDArray) -> _Plans:
@@ -676,7 +739,67 @@ class JerkLimitedPlanner:
 
         Also evaluates each plan at the setpoint times and slot_s.
         """
-        turn, box, a_lim, j_lim = _box_frames(vel, acc, target, self.limits)
+        m, lim = len(rows), self.limits
+        if self._compiled:
+            vel, acc, target = (np.ascontiguousarray(x, dtype=np.float64) for x in (vel, acc, target))
+            turn_xy, box = np.empty((m, 2)), np.empty((m, 3, 2))
+            a_lim, j_lim = np.empty((m, 2)), np.empty((m, 2))
+            profile_kernel.box_frames(
+                vel, acc, target, lim.accel_max_mps2, lim.speed_max_mps, lim.jerk_max_mps3, _BETA_MIN_RAD,
+                turn_xy, box, a_lim, j_lim,
+            )  # fmt: skip
+            turn = _as_complex(turn_xy)
+        else:
+            turn, box, a_lim, j_lim = _box_frames(vel, acc, target, lim)
+        out = np.empty((m, 2, _ROW))
+        for lo in range(0, m, _RUCKIG_BATCH_UAVS):
+            part = slice(lo, lo + _RUCKIG_BATCH_UAVS)
+            out[part] = self._solve(rows[part], box[part], a_lim[part], j_lim[part], vel[part], acc[part], target[part])
+        if not self._compiled:
+            profiles = JerkProfiles.from_rows(out, np.zeros_like(box[:, 0]), box[:, 0], box[:, 1])
+            pos, v, a = profiles.at(self._eval_times_s)
+            return _Plans(turn, target.copy(), profiles, pos, v, a)
+        coef = np.empty((m, 2, _PIECES, 5))
+        start_vel, start_acc = np.ascontiguousarray(box[:, 0]), np.ascontiguousarray(box[:, 1])
+        profile_kernel.from_rows(out, np.zeros((m, 2)), start_vel, start_acc, coef)
+        states = np.empty((3, m, self._eval_times_s.size, 2))
+        profile_kernel.evaluate(coef, self._eval_times_s, states)
+        return _Plans(turn, target.copy(), JerkProfiles(coef), states[0], states[1], states[2])
+
+    def _solve(
+        self, rows: NDArray, box: NDArray, a_lim: NDArray, j_lim: NDArray, vel: NDArray, acc: NDArray, target: NDArray
+    ) -> NDArray:
+        """(k, 2, _ROW) profile rows (_profile_row) of k <= _RUCKIG_BATCH_UAVS plans, by one ruckig calculation
+        (_batch_solver); box (k, 3, 2), a_lim, j_lim (k, 2): the box-frame inputs; the rest as _plan's."""
+        k = len(rows)
+        otg, inp, traj = _batch_solver(k)
+        inp.current_velocity = box[:, 0].ravel().tolist()
+        inp.current_acceleration = box[:, 1].ravel().tolist()
+        inp.target_velocity = box[:, 2].ravel().tolist()
+        inp.max_acceleration = a_lim.ravel().tolist()
+        inp.max_jerk = j_lim.ravel().tolist()
+        try:
+            result = otg.calculate(inp, traj)
+        except ruckig.RuckigError:
+            result = None
+        if result not in _RESULT_OK:
+            # One UAV's axes fail the whole calculation: plan them one by one, which names the UAV.
+            return self._solve_each(rows, box, a_lim, j_lim, vel, acc, target)
+        axes = traj.profiles[0]
+        out = np.zeros((2 * k, _ROW))
+        out[:, 2:9] = [axis.t for axis in axes]
+        out[:, 11:18] = [axis.j for axis in axes]
+        # A brake pre-profile (never needed here: a0 lies inside the box) would make an axis last longer than
+        # its phases; such an axis is read whole.
+        braked = np.flatnonzero(np.asarray(traj.independent_min_durations) != out[:, 2:9].sum(axis=1))
+        for d in braked:
+            out[d] = _profile_row(axes[d])
+        return out.reshape(k, 2, _ROW)
+
+    def _solve_each(
+        self, rows: NDArray, box: NDArray, a_lim: NDArray, j_lim: NDArray, vel: NDArray, acc: NDArray, target: NDArray
+    ) -> NDArray:
+        """What _solve returns, one ruckig calculation per UAV; a failure raises, naming the UAV."""
         inputs = box.tolist()
         a_lim_in, j_lim_in = a_lim.tolist(), j_lim.tolist()
         inp, otg, traj = self._input, self._otg, self._trajectory
@@ -693,11 +816,7 @@ class JerkLimitedPlanner:
                 raise RuntimeError(self._failure(int(rows[i]), vel[i], acc[i], target[i], str(result)))
             first, second = traj.profiles[0]
             out.append((_profile_row(first), _profile_row(second)))
-        profiles = JerkProfiles.from_rows(
-            np.array(out, dtype=np.float64), np.zeros_like(box[:, 0]), box[:, 0], box[:, 1]
-        )
-        pos, v, a = profiles.at(self._eval_times_s)
-        return _Plans(turn, target.copy(), profiles, pos, v, a)
+        return np.array(out, dtype=np.float64)
 
     def _failure(self, uav: int, vel: NDArray, acc: NDArray, target: NDArray, why: str) -> str:
         inp = self._input

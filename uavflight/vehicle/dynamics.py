@@ -22,6 +22,10 @@ rows of ``controller.StateRows``: vehicle and reference positions (rows 0-5), ve
 accelerations (12-17) sit in contiguous pairs, so both are integrated by five operations; the controller's
 linear part is one matrix product over the whole state; the actuator block [tilt (2), 1, thrust] lags in
 three. A step costs about thirty operations. The public accessors return (N, 3) copies.
+
+Who steps it (``VehicleKernel``): by default ``uavflight.vehicle.kernel``, compiled, every vehicle and every
+step of an ``advance`` in one call on this same state array (0.4 ms for a slot of 40 vehicles against 4.3-4.9
+ms here); the numpy steps of this module and controller.py are its reference, and agree with it to rounding.
 """
 
 from __future__ import annotations
@@ -32,10 +36,11 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from uavflight.energy import STANDARD_GRAVITY_MPS2, RotorcraftPowerParams
+from uavflight.energy import STANDARD_GRAVITY_MPS2, RotorcraftPowerParams, propulsion_power_w
 from uavflight.streams import WorldNormals
+from uavflight.vehicle.battery import BatteryParams, BatteryState
 from uavflight.vehicle.controller import GuidedMode, PositionController, ReferencePhase, StateRows
-from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.params import MultirotorParams, VehicleKernel
 from uavflight.vehicle.wind import WindField, WindParams
 
 _R = StateRows
@@ -160,7 +165,11 @@ class MultirotorBatch:
         wind: WindParams = _CALM,
         seed: int | np.random.SeedSequence | Sequence[np.random.SeedSequence] | None = 0,
         rotorcraft: RotorcraftPowerParams = _ZENG,
+        battery: BatteryParams | None = None,
+        kernel: VehicleKernel = VehicleKernel.NUMBA,
     ) -> None:
+        """battery: the packs the vehicles fly on (``battery``, drawn from by every ``advance``), or None.
+        kernel: what steps the physics (``VehicleKernel``; the numbers agree to rounding)."""
         n = _require_count("num_vehicles", num_vehicles, 1)
         if not isinstance(params, MultirotorParams):
             raise ValueError(f"params = {params!r}: must be a MultirotorParams")
@@ -168,9 +177,19 @@ class MultirotorBatch:
             raise ValueError(f"rotorcraft = {rotorcraft!r}: must be a RotorcraftPowerParams")
         if not isinstance(wind, WindParams):
             raise ValueError(f"wind = {wind!r}: must be a WindParams")
+        if battery is not None and not isinstance(battery, BatteryParams):
+            raise ValueError(f"battery = {battery!r}: must be a BatteryParams or None")
+        if not isinstance(kernel, VehicleKernel):
+            raise ValueError(f"kernel = {kernel!r}: must be a VehicleKernel")
         self.num_vehicles = n
         self.params = params
         self.rotorcraft = rotorcraft
+        self.kernel = kernel
+        self.battery_params = battery
+        #: Energy drawn from each vehicle's pack since the last reset (None without a battery).
+        self.battery: BatteryState | None = None if battery is None else BatteryState.fresh(n)
+        #: (N,) the propulsion power P(||v_air||) at the state the last advance ended in (W).
+        self.power_w = propulsion_power_w(np.zeros(n), rotorcraft)
         self._dt = params.physics_dt_s
         dt = self._dt
         airframe = params.airframe
@@ -242,7 +261,54 @@ class MultirotorBatch:
         self.controller.set_sec_tilt(self._sec_tilt)
         self.guided = GuidedMode(s, params.guided, dt)
         self._step_index = 0
+        if kernel is VehicleKernel.NUMBA:
+            self._setup_kernel(feedforward)
         self.reset(np.zeros((n, 3)))
+
+    def _setup_kernel(self, feedforward: bool) -> None:
+        """The compiled kernel's parameter vectors and the empty arrays that stand for what is not kept."""
+        # Imported here: numba's import costs half a second, which only a batch that uses it should pay.
+        from uavflight.vehicle import kernel as k
+
+        self._kernel = k
+        params, controller = self.params, self.controller
+        pc = params.controller
+        p = np.zeros(k.P_COUNT)
+        p[k.P_DT], p[k.P_HALF_DT], p[k.P_G0] = self._dt, 0.5 * self._dt, STANDARD_GRAVITY_MPS2
+        p[k.P_MASS], p[k.P_DRAG_K] = self._mass, float(self._drag_k)
+        p[k.P_POS_P : k.P_POS_P + 3] = (pc.pos_p_xy, pc.pos_p_xy, pc.pos_p_z)
+        p[k.P_VEL_P : k.P_VEL_P + 3] = (pc.vel_p_xy, pc.vel_p_xy, pc.vel_p_z)
+        p[k.P_VEL_I_DT : k.P_VEL_I_DT + 3] = controller._vel_i_dt[:, 0]
+        p[k.P_VEL_D : k.P_VEL_D + 3] = (pc.vel_d_xy, pc.vel_d_xy, pc.vel_d_z)
+        p[k.P_CORR_XY], p[k.P_CORR_UP] = pc.pos_correction_max_xy_mps, pc.pos_correction_max_up_mps
+        p[k.P_CORR_DOWN] = pc.pos_correction_max_down_mps
+        p[k.P_IMAX_XY], p[k.P_IMAX_Z] = pc.vel_imax_xy_mps2, pc.vel_imax_z_mps2
+        p[k.P_THRUST_MIN], p[k.P_THRUST_MAX] = controller._thrust_min, controller._thrust_max
+        p[k.P_TAN_TILT] = controller._tan_tilt
+        p[k.P_ALPHA_ATT], p[k.P_ALPHA_MOTOR] = self._lag_factor[0, 0], self._lag_factor[3, 0]
+        p[k.P_BRAKE] = params.guided.brake_accel_mps2
+        body = self.rotorcraft
+        p1, p2, v0 = body.scaled_powers()
+        p[k.P_POWER_P1], p[k.P_POWER_P2], p[k.P_POWER_2V0SQ] = p1, p2, 2.0 * v0**2
+        p[k.P_POWER_TIP_SQ] = body.tip_speed_mps**2
+        p[k.P_POWER_PARASITE] = (
+            0.5 * body.fuselage_drag_ratio * body.air_density_kgpm3 * body.rotor_solidity * body.rotor_disc_area_m2
+        )
+        if self.battery_params is not None:
+            pack = self.battery_params
+            p[k.P_CAPACITY_J], p[k.P_CELLS] = pack.capacity_j, pack.cells
+            p[k.P_CELL_EMPTY_V], p[k.P_CELL_FULL_V] = pack.cell_empty_v, pack.cell_full_v
+        self._kernel_params = p
+        flags = np.zeros(k.F_COUNT, dtype=np.int64)
+        if feedforward:
+            flags[k.F_FEEDFORWARD] = k.FEEDFORWARD_GROUND_DRAG if self._windy else k.FEEDFORWARD_STATE_DRAG
+        flags[k.F_HAS_DRAG], flags[k.F_WINDY] = self._has_drag, self._windy
+        flags[k.F_VERTICAL_INTEGRATOR] = controller._vertical_integrator
+        self._kernel_flags = flags
+        n = self.num_vehicles
+        self._no_innovations = np.zeros((0, 3, n))
+        self._no_record = (np.zeros(0), np.zeros((0, 3, 3, n)), np.zeros((0, n)), np.zeros((0, 3, n)))
+        self._no_battery = (np.zeros(0), np.zeros(0), np.zeros(0))
 
     # ----- time -----------------------------------------------------------------------------------------
 
@@ -285,6 +351,10 @@ class MultirotorBatch:
         self.guided.reset(0)
         self.wind.reset()
         self._update_acceleration()
+        if self.battery is not None:
+            # In place: whoever holds the packs' arrays keeps seeing them.
+            self.battery.energy_used_j.fill(0.0)
+            self.battery.charge_used_mah.fill(0.0)
 
     def set_setpoints(
         self, mask: ArrayLike, pos_ned_m: ArrayLike, vel_ned_mps: ArrayLike, acc_ned_mps2: ArrayLike
@@ -301,6 +371,22 @@ class MultirotorBatch:
         vel = _as_rows("vel_ned_mps", vel_ned_mps, n)
         acc = _as_rows("acc_ned_mps2", acc_ned_mps2, n)
         named = (("pos_ned_m", pos), ("vel_ned_mps", vel), ("acc_ned_mps2", acc))
+        if self.kernel is VehicleKernel.NUMBA:
+            guided = self.guided
+            next_event = self._kernel.take_setpoints(
+                self._state,
+                m,
+                *(np.ascontiguousarray(arr) for _, arr in named),
+                guided.phase,
+                guided.last_setpoint_step,
+                guided._event_step,
+                self._step_index,
+                guided._timeout_steps,
+            )
+            if next_event >= 0:
+                guided.next_event_step = next_event
+                return
+            # A masked row is not finite: nothing was taken; the numpy checks below name it.
         if np.count_nonzero(m) == n:
             # The fleet's usual call: every vehicle at once, without fancy indexing.
             for name, arr in named:
@@ -315,12 +401,24 @@ class MultirotorBatch:
             self.guided.set_setpoints(rows, pos, vel, acc, step=self._step_index)
 
     def advance(self, num_steps: int, record: FlightRecord | None = None) -> None:
-        """Integrate num_steps physics steps; with a record, append the state after each step."""
+        """Integrate num_steps physics steps; with a record, append the state after each step.
+
+        With a battery, the steps' propulsion energy (P(||v_air||) by the trapezoidal rule over the samples,
+        as ``uavflight.energy.propulsion_energy_j`` integrates it) is drawn from each pack, and ``power_w``
+        is left at the power of the state reached. The NUMPY kernel integrates it over the record's samples
+        from its last one on, so it needs a record that ends at the current state.
+        """
         num_steps = _require_count("num_steps", num_steps, 0)
         if record is not None:
             self._check_record(record)
             record.reserve(num_steps)
+        elif self.battery is not None and self.kernel is VehicleKernel.NUMPY:
+            raise ValueError("a batch with a battery advances with a record under VehicleKernel.NUMPY")
         self.wind.prepare(num_steps)
+        if self.kernel is VehicleKernel.NUMBA:
+            self._advance_compiled(num_steps, record)
+            return
+        first = None if record is None else record.num_samples - 1
         guided = self.guided
         step = self._physics_step
         start = self._step_index
@@ -341,6 +439,52 @@ class MultirotorBatch:
                 for k in range(self._step_index - start, stop - start):
                     step(k)
                     self._append(record)
+        if self.battery is not None and num_steps:
+            times = record.times_s[first:]
+            power = propulsion_power_w(record.horizontal_airspeed_mps()[:, first:], self.rotorcraft)
+            self.battery.draw(np.trapezoid(power, times, axis=1), self.battery_params)
+            self.power_w[:] = power[:, -1]
+
+    def _advance_compiled(self, num_steps: int, record: FlightRecord | None) -> None:
+        """advance() by the compiled kernel (uavflight.vehicle.kernel), in one call."""
+        wind, guided = self.wind, self.guided
+        innovations = wind._innovations[:num_steps] if self._windy and num_steps else self._no_innovations
+        if record is None:
+            at, (times, kinematics, thrust, record_wind) = -1, self._no_record
+        else:
+            at, times, kinematics = record.num_samples, record._times, record._kinematics
+            thrust, record_wind = record._thrust, record._wind
+        if self.battery is None:
+            energy, charge, power = self._no_battery
+        else:
+            energy, charge, power = self.battery.energy_used_j, self.battery.charge_used_mah, self.power_w
+        guided.next_event_step = self._kernel.advance_batch(
+            self._state,
+            self._actuator_step,
+            self._kernel_params,
+            self._kernel_flags,
+            guided.phase,
+            guided._event_step,
+            guided._stop_pos,
+            wind.gust_ned_mps,
+            wind.wind_ned_mps,
+            wind._phi,
+            wind._mean,
+            innovations,
+            self._step_index,
+            num_steps,
+            times,
+            kinematics,
+            thrust,
+            record_wind,
+            at,
+            energy,
+            charge,
+            power,
+        )
+        self._step_index += num_steps
+        if record is not None:
+            record._size += num_steps
 
     def record_state(self, record: FlightRecord) -> None:
         """Append the current state to record (e.g. a slot's first sample)."""

@@ -24,9 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight.checks import require_nonnegative
-from uavflight.energy import RotorcraftPowerParams, propulsion_power_w
+from uavflight.energy import RotorcraftPowerParams
 from uavflight.frames import GeoHome
-from uavflight.mavlink.endpoint import MavEndpoint
+from uavflight.mavlink.batch import MemoryEndpoints
+from uavflight.mavlink.codec import MavlinkCodec, uses_compiled
+from uavflight.mavlink.endpoint import LinkStats, MavEndpoint
 from uavflight.mavlink.links import Link
 from uavflight.mavlink.messages import (
     MAV_FRAME_LOCAL_NED,
@@ -39,9 +41,10 @@ from uavflight.mavlink.signing import SigningConfig
 from uavflight.streams import WorldNormals, child_seed
 from uavflight.vehicle.battery import BatteryParams, BatteryState
 from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
-from uavflight.vehicle.params import MultirotorParams
+from uavflight.vehicle.params import MultirotorParams, VehicleKernel
 from uavflight.vehicle.sensors import draw_position_fix_noise
-from uavflight.vehicle.telemetry import TelemetryEncoder, VehicleState
+from uavflight.vehicle.telemetry import BatchTelemetryEncoder, TelemetryEncoder, VehicleState
+from uavflight.vehicle.uplink import take_setpoints
 from uavflight.vehicle.wind import WindParams
 
 
@@ -113,9 +116,14 @@ class SimulatedMultirotors:
         boot_time_us: int,
         seed: np.random.SeedSequence | Sequence[np.random.SeedSequence],
         signing: SigningConfig | None = None,
+        codec: MavlinkCodec = MavlinkCodec.PYMAVLINK,
+        kernel: VehicleKernel = VehicleKernel.NUMBA,
     ) -> None:
         """seed: one SeedSequence for all N vehicles (one world), or one per world of N / len(seed)
-        vehicles (world-major), each world's gusts and GNSS noise from its own children 0 and 1."""
+        vehicles (world-major), each world's gusts and GNSS noise from its own children 0 and 1.
+        codec: the compiled codec speaks for every vehicle at once where it may (``mavlink.codec.uses_compiled``);
+        ``endpoints`` is then empty and ``bank`` holds the speakers.
+        kernel: what steps the physics (``VehicleKernel``: the compiled kernel, or numpy, its reference)."""
         n = len(links)
         if len(sysids) != n:
             raise ValueError(f"{n} links but {len(sysids)} sysids")
@@ -124,32 +132,46 @@ class SimulatedMultirotors:
         noise_seed = [child_seed(s, 1) for s in worlds]
         self.num_vehicles = n
         self.sysids = list(sysids)
-        self.endpoints = [
-            MavEndpoint(link, sysid, VEHICLE_COMPID, signing=signing)
-            for link, sysid in zip(links, sysids, strict=True)
-        ]
-        self.dynamics = MultirotorBatch(n, params, wind, seed=dyn_seed, rotorcraft=power)
+        self.bank: MemoryEndpoints | None = None
+        self.endpoints: list[MavEndpoint] = []
+        if uses_compiled(codec, signed=signing is not None, recorded=False):
+            self.bank = MemoryEndpoints(links, self.sysids, [VEHICLE_COMPID] * n)
+        else:
+            self.endpoints = [
+                MavEndpoint(link, sysid, VEHICLE_COMPID, signing=signing)
+                for link, sysid in zip(links, sysids, strict=True)
+            ]
+        # The batch flies on the packs and draws their energy as it steps (kernel: what steps it).
+        self.dynamics = MultirotorBatch(
+            n, params, wind, seed=dyn_seed, rotorcraft=power, battery=battery, kernel=kernel
+        )
         self.fix_noise = params.gnss
         self.battery_params = battery
         self.power = power
         self.home = home
         self.boot_time_us = boot_time_us
         self._noise = WorldNormals.of(noise_seed, n)
-        self.battery = BatteryState.fresh(n)
-        self.counts = VehicleLinkCounts(*(np.zeros(n, dtype=np.int64) for _ in range(4)))
+        self.battery: BatteryState = self.dynamics.battery
+        # the counts' arrays are the rows of one (4, n) array, which the compiled uplink (uplink.py) adds to
+        self._count_rows = np.zeros((4, n), dtype=np.int64)
+        self.counts = VehicleLinkCounts(*self._count_rows)
         self._heartbeat = heartbeat_vehicle()
-        self.telemetry = TelemetryEncoder(self.endpoints, home, boot_time_us)
-        self._power_w = propulsion_power_w(np.zeros(n), power)
+        self.telemetry: TelemetryEncoder | BatchTelemetryEncoder = (
+            TelemetryEncoder(self.endpoints, home, boot_time_us)
+            if self.bank is None
+            else BatchTelemetryEncoder(self.bank, home, boot_time_us)
+        )
+        self._power_w = self.dynamics.power_w  # the batch keeps it up to date in place
         self._setpoint_type = type(setpoint_local_ned(1, 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
         self._sp_pos = np.zeros((n, 3))
         self._sp_vel = np.zeros((n, 3))
         self._sp_acc = np.zeros((n, 3))
         self._sp_mask = np.zeros(n, dtype=bool)
+        self._sysid_array = np.array(self.sysids, dtype=np.int64)
         self.last_fix_ned_m = np.zeros((n, 3))
 
     def reset(self, pos_ned_m: NDArray, vel_ned_mps: NDArray | None = None) -> None:
-        self.dynamics.reset(pos_ned_m, vel_ned_mps)
-        self.battery = BatteryState.fresh(self.num_vehicles)
+        self.dynamics.reset(pos_ned_m, vel_ned_mps)  # the packs too, in place
 
     # -- uplink --------------------------------------------------------------------------------------
     def receive(self, time_us: int) -> NDArray[np.bool_]:
@@ -159,6 +181,11 @@ class SimulatedMultirotors:
         """
         mask = self._sp_mask
         mask[:] = False
+        if self.bank is not None:
+            self._receive_batch()
+            if mask.any():
+                self.dynamics.set_setpoints(mask, self._sp_pos, self._sp_vel, self._sp_acc)
+            return mask.copy()
         setpoint_type = self._setpoint_type
         heartbeat_type = type(self._heartbeat)
         for i, endpoint in enumerate(self.endpoints):
@@ -185,19 +212,24 @@ class SimulatedMultirotors:
             self.dynamics.set_setpoints(mask, self._sp_pos, self._sp_vel, self._sp_acc)
         return mask.copy()
 
+    def _receive_batch(self) -> None:
+        """What receive does with each message, for every vehicle at once from the compiled codec's frames."""
+        frames = self.bank.poll()
+        if len(frames):
+            take_setpoints(
+                frames, self._sysid_array, self._count_rows, self._sp_pos, self._sp_vel, self._sp_acc, self._sp_mask
+            )
+
+    def link_stats(self) -> list[LinkStats]:
+        """Each vehicle link's counters (``MavEndpoint.stats``)."""
+        if self.bank is not None:
+            return self.bank.link_stats()
+        return [endpoint.stats for endpoint in self.endpoints]
+
     # -- physics ---------------------------------------------------------------------------------------
     def advance(self, num_steps: int, record: FlightRecord) -> None:
         """Fly num_steps physics steps, recording each, and draw their propulsion energy from the packs."""
-        first = record.num_samples - 1
         self.dynamics.advance(num_steps, record)
-        if num_steps == 0:
-            return
-        times = record.times_s[first:]
-        speeds = record.horizontal_airspeed_mps()[:, first:]
-        power = propulsion_power_w(speeds, self.power)
-        energy = np.trapezoid(power, times, axis=1)
-        self.battery.draw(energy, self.battery_params)
-        self._power_w = power[:, -1]
 
     # -- downlink --------------------------------------------------------------------------------------
     def send_telemetry(self, time_us: int, due: set[str]) -> None:

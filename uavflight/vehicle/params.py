@@ -15,12 +15,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 
 from uavflight.checks import require_in_range, require_nonnegative, require_positive
 from uavflight.guidance.limits import KinematicLimits
 from uavflight.vehicle.sensors import PositionFixNoise
 
 _LIMITS = KinematicLimits()
+
+
+class VehicleKernel(Enum):
+    """What steps the vehicles' physics: the same model either way (to rounding), at different speeds."""
+
+    NUMBA = "numba"  # uavflight.vehicle.kernel: every vehicle and step compiled, in one call per advance
+    NUMPY = "numpy"  # dynamics.py's array operations per step: the reference implementation
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight.frames import GeoHome, ned_to_geodetic
+from uavflight.mavlink import batch_messages
+from uavflight.mavlink.batch import MemoryEndpoints
 from uavflight.mavlink.endpoint import MavEndpoint
 from uavflight.mavlink.messages import (
     attitude,
@@ -130,3 +132,64 @@ class TelemetryEncoder:
             rows = np.asarray(array, dtype=np.float64).tolist()
             for i, endpoint in enumerate(self.endpoints):
                 endpoint.send(named_value_float(boot_ms, name, rows[i]), time_us)
+
+
+class BatchTelemetryEncoder:
+    """TelemetryEncoder's streams for N vehicles on the compiled codec's speakers: one batch per stream.
+
+    Each due stream goes out on every link in one call, in the order of STREAMS, so every link carries the frames
+    TelemetryEncoder would send on it, in the same order, with the same sequence numbers.
+    """
+
+    def __init__(self, bank: MemoryEndpoints, home: GeoHome, boot_time_us: int) -> None:
+        self.bank = bank
+        self.home = home
+        self.boot_time_us = boot_time_us
+        self._heartbeats = batch_messages.heartbeats(heartbeat_vehicle(), bank.num_links)
+
+    def send(self, time_us: int, due: set[str], state: VehicleState) -> None:
+        """Encode and send the streams in due, at time_us (Unix microseconds)."""
+        unknown = due - set(STREAMS)
+        if unknown:
+            raise ValueError(f"unknown telemetry streams {sorted(unknown)}; known: {STREAMS}")
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        bank = self.bank
+        if "heartbeat" in due:
+            bank.send(batch_messages.HEARTBEAT, self._heartbeats)
+        if "local_position" in due:
+            bank.send(
+                batch_messages.LOCAL_POSITION,
+                batch_messages.local_positions(boot_ms, state.pos_ned_m, state.vel_ned_mps),
+            )
+        if "global_position" in due:
+            pos = state.pos_ned_m
+            lat, lon, alt = ned_to_geodetic(pos, self.home)
+            yaw = state.attitude_rad[:, 2] if state.attitude_rad is not None else np.zeros(len(pos))
+            records = batch_messages.global_positions(boot_ms, lat, lon, alt, -pos[:, 2], state.vel_ned_mps, yaw)
+            bank.send(batch_messages.GLOBAL_POSITION, records)
+        if "attitude" in due:
+            bank.send(
+                batch_messages.ATTITUDE,
+                batch_messages.attitudes(boot_ms, state.attitude_rad, state.body_rates_radps),
+            )
+        if "battery" in due:
+            records = batch_messages.batteries(
+                state.battery_energy_used_j,
+                state.battery_voltage_v,
+                state.battery_current_a,
+                state.battery_remaining_frac,
+                state.battery_charge_used_c,
+            )
+            bank.send(batch_messages.BATTERY, records)
+        if "position_target" in due:
+            records = batch_messages.position_targets(
+                boot_ms, state.target_pos_ned_m, state.target_vel_ned_mps, state.target_acc_ned_mps2
+            )
+            bank.send(batch_messages.POSITION_TARGET, records)
+
+    def send_named_values(self, time_us: int, values: dict[str, NDArray]) -> None:
+        """NAMED_VALUE_FLOAT per vehicle for each name (at most 10 characters) -> (N,) values."""
+        boot_ms = (time_us - self.boot_time_us) // 1000
+        for name, array in values.items():
+            records = batch_messages.named_values(boot_ms, name, np.asarray(array, dtype=np.float64))
+            self.bank.send(batch_messages.NAMED_VALUE_FLOAT, records)
