@@ -18,7 +18,8 @@ from typing import Any, TextIO
 DEFAULT_LOG_EVERY_S = 10.0
 
 
-def _duration(seconds: float) -> str:
+def duration(seconds: float) -> str:
+    """A wall time as a person reads it: 45 s, 12 min, 2.5 h."""
     if seconds < 120:
         return f"{seconds:.0f} s"
     if seconds < 7200:
@@ -94,10 +95,10 @@ class Progress:
     def _line(self, now: float) -> None:
         elapsed = now - self._started
         share = self.done / self.total if self.total else 1.0
-        text = f"{self.desc}: {self.done}/{self.total} {self.unit} ({100 * share:.0f} %), {_duration(elapsed)}"
+        text = f"{self.desc}: {self.done}/{self.total} {self.unit} ({100 * share:.0f} %), {duration(elapsed)}"
         rate_done = self.done - self._initial
         if 0 < rate_done and self.done < self.total:
-            text += f", ~{_duration(elapsed / rate_done * (self.total - self.done))} left"
+            text += f", ~{duration(elapsed / rate_done * (self.total - self.done))} left"
         if self._postfix:
             text += f"; {self._postfix}"
         print(text, file=self._stream, flush=True)

@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from mec.cli import add_config_arguments, parse_count, run_cli
-from rl.experiments.costs import COSTS, duration
+from mec.progress import duration
+from rl.experiments.costs import COSTS
 from rl.experiments.executors import ExecutorKind, make_executor, run_plan
 from rl.experiments.figures import FIGURES, FigureName, FigureSpec
 from rl.experiments.plan import EVAL_SEED_OFFSET, JobState, Plan, TrainJob, build_plan, user_argv

@@ -75,12 +75,3 @@ class StepCosts:
 
 
 COSTS = StepCosts()
-
-
-def duration(seconds: float) -> str:
-    """A wall time as a person reads it: 45 s, 12 min, 2.5 h."""
-    if seconds < 120:
-        return f"{seconds:.0f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"

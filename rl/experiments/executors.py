@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from mec.cli import Interrupted
-from rl.experiments.costs import COSTS, duration
+from mec.progress import duration
+from rl.experiments.costs import COSTS
 from rl.experiments.jobs import JobDone, init_worker, run_job
 from rl.experiments.plan import EvalJob, Job, JobState, Plan, TrainJob
 
