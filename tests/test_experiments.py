@@ -353,3 +353,80 @@ def test_copying_a_finished_folder_elsewhere_keeps_it_finished(tmp_path, shared_
     shutil.copytree(shared_out, copy)
     again = run_main(experiments.main, "trajectories", "--out", copy, "--preset", "test")
     assert again.returncode == 0 and "nothing to run" in again.stderr
+
+
+# --------------------------------------------------------------------------------------------------
+# Stopping: the sweep always ends, and no worker outlives it
+
+
+def test_a_worker_that_ignores_sigterm_is_killed_after_the_grace_time(tmp_path, monkeypatch):
+    import signal
+    import time
+
+    monkeypatch.setattr(executors, "STOP_GRACE_S", 1.0)
+    pool = executors.PoolExecutor(tmp_path, 1)
+    try:
+        # stdlib callables, so that the spawned worker needs nothing of this test module
+        pool.pool.submit(signal.signal, signal.SIGTERM, signal.SIG_IGN).result(timeout=60)
+        hanging = pool.pool.submit(time.sleep, 600)
+        (worker,) = pool.pool._processes.values()
+        started = time.monotonic()
+        pool.stop([hanging])
+        assert time.monotonic() - started < 15
+        assert not worker.is_alive()
+    finally:
+        pool.close()
+
+
+PARENT_OF_ONE_WORKER = """
+import multiprocessing, pathlib, sys, time
+from rl.experiments.jobs import init_worker
+
+def worker(ready):
+    init_worker()  # what the pool runs first in each of its workers
+    pathlib.Path(ready).write_text("ready")
+    time.sleep(600)
+
+if __name__ == "__main__":
+    child = multiprocessing.get_context("spawn").Process(target=worker, args=(sys.argv[1],))
+    child.start()
+    print(child.pid, flush=True)
+    time.sleep(600)
+"""
+
+
+def test_a_worker_ends_when_its_parent_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script, ready = tmp_path / "parent.py", tmp_path / "ready"
+    script.write_text(PARENT_OF_ONE_WORKER)
+    proc = subprocess.Popen([sys.executable, str(script), str(ready)], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(proc.stdout.readline())
+        deadline = time.monotonic() + 120
+        while not ready.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert ready.exists(), "the worker did not start"
+        os.kill(proc.pid, signal.SIGKILL)  # no chance to stop its worker
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and _alive(child):
+            time.sleep(0.1)
+        assert not _alive(child), "the worker outlived its killed parent"
+    finally:
+        proc.kill()
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as handle:  # a zombie (ended, not yet reaped by init) counts as ended
+        return handle.read().split(")")[-1].split()[0] != "Z"

@@ -34,6 +34,17 @@ RAY_ENV = {"OMP_WAIT_POLICY": "PASSIVE", "OMP_NUM_THREADS": "1"}
 CLUSTER_EXTRA = "pip install -e '.[cluster]'"
 
 
+#: How long a stopped worker has to end cleanly before it is killed (a training ends at its next episode).
+STOP_GRACE_S = 60.0
+
+
+def _signal(pid: int, signum: int) -> None:
+    try:
+        os.kill(pid, signum)
+    except ProcessLookupError:  # it ended between the listing and the signal
+        pass
+
+
 class ExecutorKind(Enum):
     LOCAL = "local"
     RAY = "ray"
@@ -106,11 +117,20 @@ class PoolExecutor:
 
     def stop(self, handles: list[Any]) -> None:
         """Cancel what is queued; SIGTERM the workers (each of them a child of this process), which stops a
-        training between its files (mec.cli.Interrupted) and ends an idle worker; wait for them."""
+        training between its files (mec.cli.Interrupted) and ends an idle worker; wait for them up to
+        STOP_GRACE_S, then SIGKILL any still alive, so that the sweep always ends and leaves no worker behind
+        (a training killed so loses at most the episode since its last checkpoint)."""
         self.pool.shutdown(wait=False, cancel_futures=True)
-        for child in multiprocessing.active_children():
-            if child.pid is not None:
-                os.kill(child.pid, signal.SIGTERM)
+        children = [child for child in multiprocessing.active_children() if child.pid is not None]
+        for child in children:
+            _signal(child.pid, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for child in children:
+            child.join(timeout=max(deadline - time.monotonic(), 0.0))
+        for child in children:
+            if child.is_alive():
+                _signal(child.pid, signal.SIGKILL)
+                child.join(timeout=5.0)
         self.pool.shutdown(wait=True)
 
     def close(self) -> None:

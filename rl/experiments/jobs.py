@@ -10,6 +10,7 @@ trajectories' UAV paths are recorded per slot through mec.episode.run_episode's 
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
@@ -43,13 +44,29 @@ class JobDone:
 def init_worker() -> None:
     """A worker process's start: one torch thread, OpenMP threads that sleep when they wait (two workers on two
     cores would otherwise stall each other at every barrier), and Ctrl-C left to the parent, which stops its
-    workers itself (SIGTERM: a training stops between its checkpoint's files)."""
+    workers itself (SIGTERM: a training stops between its checkpoint's files); and, on Linux, a SIGTERM of its
+    own should the parent die without stopping it (killed), so that no worker trains on alone."""
     os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with_parent()
     import torch
 
     torch.set_num_threads(1)
+
+
+def _end_with_parent() -> None:
+    """prctl(PR_SET_PDEATHSIG, SIGTERM) where the C library has it (Linux); elsewhere nothing."""
+    parent = os.getppid()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        prctl = libc.prctl
+    except (OSError, AttributeError):
+        return
+    PR_SET_PDEATHSIG = 1
+    prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the call took effect
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def run_job(job: Job, out: str) -> JobDone:
