@@ -27,8 +27,13 @@ does. Per slot, starting from the heuristic's decisions:
                (exact per UAV: its reward depends on its own share only), then the UEs sweep again.
 
 Each row reports, over every UE-slot (or UAV-slot): deadline met in the worst case and as realised, the
-mean UE and UAV rewards, the weighted energy E_total of the episode (J), the share of UEs offloading,
-the mean rho, the share associated with their nearest UAV, the mean CPU share.
+mean UE and UAV rewards, the weighted energy E_total of the episode (J) and its UE and UAV parts, the share
+of UEs offloading, the mean rho, the share associated with their nearest UAV, the mean CPU share.
+
+``run_best_response_in_worlds`` plays the same rows in the worlds of an evaluation (those a MecCore plays
+after reset(seed)), which rl.score's reference R_ceiling needs. A candidate's SINRs are computed once per
+distinct (association, transmitters): a UE's 1 + M x 21 candidates share M + 1 of them, which made the search
+some three times faster than scoring each candidate whole (the same numbers, tested).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ import argparse
 import dataclasses
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, TypeVar
@@ -45,7 +50,13 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from mec.channel import ChannelState, EstimatedCsi, draw_channel_state
+from mec.channel import (
+    ChannelState,
+    EstimatedCsi,
+    associated_sinr_pair,
+    channel_state_from_draws,
+    draw_channel_state,
+)
 from mec.cli import (
     add_config_arguments,
     add_scenario_arguments,
@@ -54,14 +65,17 @@ from mec.cli import (
     load_config,
     run_cli,
 )
+from mec.core import draw_slot
 from mec.heuristic import heuristic_decisions, nearest_uav, served_centroids
 from mec.outcome import SlotDecisions, SlotOutcome, evaluate_slot
 from mec.params import PenaltyShape, SystemParams
 from mec.rewards import RewardTerms, compute_rewards
 from mec.scenario import draw_positions
+from mec.streams import mec_generators
 from mec.tasks import KnownTasks, TaskBatch, draw_tasks
 from uavflight.checks import require_enum, require_int_at_least
 from uavflight.energy import propulsion_power_w
+from uavflight.streams import world_seeds
 
 ROWS = ("heuristic", "ue_best", "ue_uav_best")
 
@@ -155,8 +169,28 @@ class SlotProblem:
             )
         ue, uav, fly = (np.repeat(x, n, axis=0) for x in (self.ue_xy_m, self.uav_xy_m, self.fly_j))
         channel, tasks = (_repeat_worlds(x, n) for x in (self.channel, self.tasks))
-        outcome = evaluate_slot(self.params, ue, channel, tasks, decisions)
+        outcome = evaluate_slot(self.params, ue, channel, tasks, decisions, sinr=self._sinr(decisions, n))
         return outcome, compute_rewards(self.params, outcome, decisions, ue, uav, fly)
+
+    def _sinr(self, decisions: SlotDecisions, n: int) -> tuple[NDArray, NDArray]:
+        """The (worst-case, realised) SINR pair (B n, K) of the candidates: the SINRs depend on the world, the
+        association and who transmits (rho > 0), not on rho itself, so they are computed once for each distinct
+        (world, association, transmitters) and shared (a UE's candidates differ in its own choice alone: at most
+        M + 1 distinct of the 1 + M x rho grid; the share candidates of uav_best_shares, none). The numbers are
+        associated_sinr_pair's on every row: each row's are computed as they would be alone."""
+        assoc = np.asarray(decisions.association)
+        transmitting = np.asarray(decisions.rho) > 0.0
+        world = np.repeat(np.arange(self.ue_xy_m.shape[0]), n)
+        key = np.ascontiguousarray(np.column_stack((world, assoc, transmitting)), dtype=np.int64)
+        # Each row as one opaque value (its bytes): np.unique sorts those ten times faster than rows (axis=0).
+        rows_as_bytes = key.view(np.dtype((np.void, key.itemsize * key.shape[1]))).reshape(-1)
+        _, first, inverse = np.unique(rows_as_bytes, return_index=True, return_inverse=True)
+        ch = self.channel
+        rows = world[first]
+        distinct = ChannelState(h_hat=ch.h_hat[rows], h_true=ch.h_true[rows], eps_abs=ch.eps_abs[rows])
+        wc, real = associated_sinr_pair(distinct, transmitting[first], assoc[first], self.params)
+        inverse = inverse.reshape(-1)
+        return wc[inverse], real[inverse]
 
 
 def _repeat_worlds(obj: T, n: int) -> T:
@@ -267,15 +301,18 @@ def uav_best_shares(slot: SlotProblem, decisions: SlotDecisions, config: BestRes
     """Every UAV's CPU share on the grid that maximises its UAV reward, the UEs' decisions fixed.
 
     Exact per UAV at once: UAV m's reward depends on its own share only (its compute energy and its UEs'
-    delays), so one batch that gives every UAV share s scores every UAV's choice of s.
+    delays), so one batch that gives every UAV share s scores every UAV's choice of s; every world of the
+    slot in the same batch (world-major candidates), each chosen as it would be alone.
     """
     grid = np.linspace(0.0, 1.0, config.share_points)
     n, m = grid.size, slot.params.num_uavs
+    b = np.shape(decisions.association)[0]
     association, rho, split = (
         np.repeat(x, n, axis=0) for x in (decisions.association, decisions.rho, decisions.uav_cpu_split)
     )
-    _, terms = slot.score(SlotDecisions(association, rho, np.repeat(grid[:, None], m, axis=1), split))
-    share = grid[np.argmax(terms.uav_reward, axis=0)][None, :]  # (1, M)
+    shares = np.tile(np.repeat(grid[:, None], m, axis=1), (b, 1))  # (B n, M): world b's candidate i at grid[i]
+    _, terms = slot.score(SlotDecisions(association, rho, shares, split))
+    share = grid[np.argmax(terms.uav_reward.reshape(b, n, m), axis=1)]  # (B, M)
     return SlotDecisions(decisions.association, decisions.rho, share, decisions.uav_cpu_split)
 
 
@@ -296,41 +333,57 @@ def lloyd_placement(ue_xy_m: NDArray, uav_xy_m: NDArray, max_iterations: int = 1
 
 
 def _row_figures(outcome: SlotOutcome, terms: RewardTerms, decisions: SlotDecisions, nearest: NDArray) -> dict:
+    """One slot's per-agent figures of a row, (B, K) or (B, M) each."""
     return {
-        "deadline_met_wc": outcome.deadline_met_wc.ravel(),
-        "deadline_met_real": outcome.deadline_met_real.ravel(),
-        "ue_reward": terms.ue_reward.ravel(),
-        "uav_reward": terms.uav_reward.ravel(),
-        "offloading": (decisions.rho > 0).ravel(),
-        "rho": decisions.rho.ravel(),
-        "nearest": (decisions.association == nearest).ravel(),
-        "cpu_share": np.asarray(decisions.uav_cpu_share, dtype=np.float64).ravel(),
+        "deadline_met_wc": outcome.deadline_met_wc,
+        "deadline_met_real": outcome.deadline_met_real,
+        "ue_reward": terms.ue_reward,
+        "uav_reward": terms.uav_reward,
+        "offloading": decisions.rho > 0,
+        "rho": decisions.rho,
+        "nearest": decisions.association == nearest,
+        "cpu_share": np.asarray(decisions.uav_cpu_share, dtype=np.float64),
     }
 
 
-def run_best_response(params: SystemParams, seed: int, config: BestResponseConfig | None = None) -> dict[str, Any]:
-    """params.scenario.num_slots slots of one world (mec.inspect's): the three rows of the module docstring.
-
-    Returns {row: {deadline_met_wc, deadline_met_real, ue_reward, uav_reward, weighted_energy_j,
-    offloading_share, rho_mean, nearest_share, cpu_share_mean}} for row in ROWS. Same inputs, same numbers.
-    """
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+def _check_config(config: BestResponseConfig | None) -> BestResponseConfig:
     config = BestResponseConfig() if config is None else config
     if not isinstance(config, BestResponseConfig):
         raise ValueError(f"config = {config!r}: must be a BestResponseConfig")
-    rng = np.random.default_rng(seed)
-    ue_xy_m, uav_xy_m = draw_positions(rng, 1, params)
-    if config.placement is Placement.CENTROIDS:
-        uav_xy_m = lloyd_placement(ue_xy_m, uav_xy_m)
-    fly_j = np.full((1, params.num_uavs), float(propulsion_power_w(0.0, params.power)) * params.scenario.slot_s)
+    return config
+
+
+def _placed(ue_xy_m: NDArray, uav_xy_m: NDArray, config: BestResponseConfig) -> NDArray:
+    """Where the UAVs hover (config.placement) from their drawn starts."""
+    return lloyd_placement(ue_xy_m, uav_xy_m) if config.placement is Placement.CENTROIDS else uav_xy_m
+
+
+def play_slots(
+    params: SystemParams,
+    ue_xy_m: NDArray,
+    uav_xy_m: NDArray,
+    slots: Iterable[tuple[TaskBatch, ChannelState]],
+    config: BestResponseConfig,
+    on_slot: Callable[[], None] | None = None,
+) -> list[dict[str, dict[str, float]]]:
+    """The three rows of the module docstring in B worlds, the UEs at ue_xy_m (B, K, 2) and the UAVs hovering
+    at uav_xy_m (B, M, 2) (flight energy P(0) * slot), over the slots given (each its tasks and channels for
+    the B worlds, drawn as the caller draws them); every world searched as it would be alone. on_slot, if
+    given, is called after every slot (a progress count).
+
+    Returns, per world, {row: {deadline_met_wc, deadline_met_real, ue_reward, uav_reward, weighted_energy_j,
+    ue_energy_j, uav_energy_j, offloading_share, rho_mean, nearest_share, cpu_share_mean}} for row in ROWS:
+    the shares and the rewards are means over the world's UE-slots (UAV-slots for uav_reward and
+    cpu_share_mean); weighted_energy_j is E_total of its episode, ue_energy_j its E_l + E_o, uav_energy_j its
+    E_u + E_fly (mec.episode_stats' names).
+    """
+    b = np.shape(ue_xy_m)[0]
+    fly_j = np.full((b, params.num_uavs), float(propulsion_power_w(0.0, params.power)) * params.scenario.slot_s)
     nearest = nearest_uav(ue_xy_m, uav_xy_m)
     omega = params.reward.energy_weight
     parts: dict[str, list[dict]] = {row: [] for row in ROWS}
-    energy = dict.fromkeys(ROWS, 0.0)
-    for _ in range(params.scenario.num_slots):
-        tasks = draw_tasks(rng, 1, params)
-        channel = draw_channel_state(params, ue_xy_m, uav_xy_m, uav_xy_m, rng)
+    energy, ue_energy, uav_energy = ({row: np.zeros(b) for row in ROWS} for _ in range(3))
+    for tasks, channel in slots:
         slot = SlotProblem(params, ue_xy_m, uav_xy_m, fly_j, channel, tasks)
         heuristic = heuristic_decisions(params, ue_xy_m, uav_xy_m, channel, tasks)
         ue_best = ue_best_responses(slot, heuristic, config)
@@ -338,26 +391,89 @@ def run_best_response(params: SystemParams, seed: int, config: BestResponseConfi
         for row, decisions in zip(ROWS, (heuristic, ue_best, both), strict=True):
             outcome, terms = slot.score(decisions)
             parts[row].append(_row_figures(outcome, terms, decisions, nearest))
-            energy[row] += float(
-                outcome.energy_local_j.sum()
-                + outcome.energy_offload_j.sum()
-                + omega * (outcome.energy_uav_compute_j.sum() + fly_j.sum())
-            )
-    figures = {}
-    for row in ROWS:
-        joined = {key: np.concatenate([p[key] for p in parts[row]]) for key in parts[row][0]}
-        figures[row] = {
-            "deadline_met_wc": float(joined["deadline_met_wc"].mean()),
-            "deadline_met_real": float(joined["deadline_met_real"].mean()),
-            "ue_reward": float(joined["ue_reward"].mean()),
-            "uav_reward": float(joined["uav_reward"].mean()),
-            "weighted_energy_j": energy[row],
-            "offloading_share": float(joined["offloading"].mean()),
-            "rho_mean": float(joined["rho"].mean()),
-            "nearest_share": float(joined["nearest"].mean()),
-            "cpu_share_mean": float(joined["cpu_share"].mean()),
+            ue_j = outcome.energy_local_j.sum(axis=1) + outcome.energy_offload_j.sum(axis=1)
+            uav_j = outcome.energy_uav_compute_j.sum(axis=1) + fly_j.sum(axis=1)
+            energy[row] += ue_j + omega * uav_j
+            ue_energy[row] += ue_j
+            uav_energy[row] += uav_j
+        if on_slot is not None:
+            on_slot()
+    if not parts[ROWS[0]]:
+        raise ValueError("slots: no slot to play")
+    joined = {row: {key: np.concatenate([p[key] for p in parts[row]], axis=1) for key in parts[row][0]} for row in ROWS}
+    return [
+        {
+            row: {
+                "deadline_met_wc": float(joined[row]["deadline_met_wc"][w].mean()),
+                "deadline_met_real": float(joined[row]["deadline_met_real"][w].mean()),
+                "ue_reward": float(joined[row]["ue_reward"][w].mean()),
+                "uav_reward": float(joined[row]["uav_reward"][w].mean()),
+                "weighted_energy_j": float(energy[row][w]),
+                "ue_energy_j": float(ue_energy[row][w]),
+                "uav_energy_j": float(uav_energy[row][w]),
+                "offloading_share": float(joined[row]["offloading"][w].mean()),
+                "rho_mean": float(joined[row]["rho"][w].mean()),
+                "nearest_share": float(joined[row]["nearest"][w].mean()),
+                "cpu_share_mean": float(joined[row]["cpu_share"][w].mean()),
+            }
+            for row in ROWS
         }
-    return figures
+        for w in range(b)
+    ]
+
+
+def run_best_response(params: SystemParams, seed: int, config: BestResponseConfig | None = None) -> dict[str, Any]:
+    """params.scenario.num_slots slots of one world (mec.inspect's): the three rows of the module docstring.
+
+    Returns {row: {deadline_met_wc, deadline_met_real, ue_reward, uav_reward, weighted_energy_j,
+    ue_energy_j, uav_energy_j, offloading_share, rho_mean, nearest_share, cpu_share_mean}} for row in ROWS
+    (play_slots). Same inputs, same numbers.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed = {seed!r}: must be an integer >= 0")
+    config = _check_config(config)
+    rng = np.random.default_rng(seed)
+    ue_xy_m, uav_xy_m = draw_positions(rng, 1, params)
+    uav_xy_m = _placed(ue_xy_m, uav_xy_m, config)
+
+    def slots() -> Iterator[tuple[TaskBatch, ChannelState]]:
+        for _ in range(params.scenario.num_slots):
+            tasks = draw_tasks(rng, 1, params)  # the tasks first, then the channel: mec.inspect's order
+            yield tasks, draw_channel_state(params, ue_xy_m, uav_xy_m, uav_xy_m, rng)
+
+    return play_slots(params, ue_xy_m, uav_xy_m, slots(), config)[0]
+
+
+def run_best_response_in_worlds(
+    params: SystemParams,
+    seed: int | Sequence[np.random.SeedSequence],
+    num_worlds: int,
+    config: BestResponseConfig | None = None,
+    on_slot: Callable[[], None] | None = None,
+) -> list[dict[str, dict[str, float]]]:
+    """The three rows in the very worlds that ``mec.core.MecCore(..., num_worlds).reset(seed)`` plays: each
+    world's UE positions, UAV starts, tasks (sizes, types, true complexities) and channel randoms (fading,
+    CSI errors), slot after slot, drawn from the world's own streams exactly as the core draws them
+    (mec.streams, mec.core.draw_slot). What differs is where the UAVs are: hovering at their starts or at
+    their UEs' centroids (config.placement), known exactly (the estimated CSI is the truth's), instead of
+    flown by a policy. seed: a run's seed, or one SeedSequence per world (so that world i of a batch is
+    played alone from world_seeds(seed, B)[i:i + 1], with the same numbers). One {row: figures} per world
+    (play_slots, which calls on_slot after every slot); rl.score's reference is the ue_uav_best row at the
+    centroids of an evaluation's worlds. About 40-60 s per world-episode of the default scenario (200 slots)
+    on the 2-core development machine while another job ran, whatever the batch.
+    """
+    config = _check_config(config)
+    worlds = world_seeds(seed, num_worlds)
+    rngs = mec_generators(worlds)
+    ue_xy_m, uav_xy_m = draw_positions(rngs, len(worlds), params)
+    uav_xy_m = _placed(ue_xy_m, uav_xy_m, config)
+
+    def slots() -> Iterator[tuple[TaskBatch, ChannelState]]:
+        for _ in range(params.scenario.num_slots):
+            draws = draw_slot(rngs, len(worlds), params)
+            yield draws.tasks, channel_state_from_draws(params, ue_xy_m, uav_xy_m, uav_xy_m, draws.channel)
+
+    return play_slots(params, ue_xy_m, uav_xy_m, slots(), config, on_slot)
 
 
 def _format(figures: dict[str, Any], params: SystemParams, seed: int, config: BestResponseConfig) -> str:

@@ -160,11 +160,14 @@ def evaluate_slot(
     channel: ChannelState,
     tasks: TaskBatch,
     decisions: SlotDecisions,
+    sinr: tuple[NDArray, NDArray] | None = None,
 ) -> SlotOutcome:
     """The outcome of one slot of B worlds (see the module docstring for the two bases).
 
     ue_xy_m: (B, K, 2) metres (checked against the channel's shape). The beamformers are computed on
-    channel.h_hat over the transmitting set (rho > 0) and used for both bases.
+    channel.h_hat over the transmitting set (rho > 0) and used for both bases. sinr: the (worst-case,
+    realised) SINR pair (B, K) of these decisions, mec.channel.associated_sinr_pair's, when the caller has
+    it already (mec.best_response computes it once for candidates that differ in rho alone); None computes it.
     """
     _check_shapes(ue_xy_m, channel, tasks, decisions)
     m = channel.h_hat.shape[2]
@@ -172,7 +175,14 @@ def evaluate_slot(
     rho = np.asarray(decisions.rho, dtype=np.float64)
     transmitting = rho > 0.0
 
-    sinr_wc, sinr_real = associated_sinr_pair(channel, transmitting, assoc, params)
+    if sinr is None:
+        sinr_wc, sinr_real = associated_sinr_pair(channel, transmitting, assoc, params)
+    else:
+        sinr_wc, sinr_real = (np.asarray(s, dtype=np.float64) for s in sinr)
+        if sinr_wc.shape != assoc.shape or sinr_real.shape != assoc.shape:
+            raise ValueError(
+                f"sinr must be two (B, K) = {assoc.shape} arrays, got {sinr_wc.shape} and {sinr_real.shape}"
+            )
     rate_wc = rate_bps(sinr_wc, params)
     rate_real = rate_bps(sinr_real, params)
 

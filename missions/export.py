@@ -1,6 +1,7 @@
 """``python -m missions.export``: fly one episode and write it out for the tools of the field.
 
-    python -m missions.export (--checkpoint PATH | --policy heuristic|hover|random|greedy) [--flight ruckig|ideal]
+    python -m missions.export (--checkpoint PATH [--action sample|decision|mean]
+                               | --policy heuristic|hover|random|greedy) [--flight ruckig|ideal]
         [--seed S] [--ues K] [--uavs M] [--slots N] [--config FILE] [--set PATH=VALUE ...]
         [--home LAT,LON,ALT] [--signing-key FILE] --out mission.tlog [--plan-dir DIR] [--summary mission.json]
 
@@ -83,6 +84,7 @@ from missions.policies import (
 )
 from missions.tlog_tracks import TlogTracks, read_tracks
 from missions.validate import MissionCheck, validate_tracks
+from rl.policy_action import DEFAULT_ACTION, PolicyAction
 from uavflight.atomic import write_bytes_atomic
 from uavflight.checks import require_enum, require_int_at_least
 from uavflight.fleet.config import FlightMode
@@ -134,9 +136,12 @@ class ExportConfig:
     force: bool = False
     #: Keep a mission that fails validation (else removed, MissionFailsValidation raised).
     allow_violations: bool = False
+    #: How a checkpoint's policy acts (rl.policy_action): sampled as trained, from a stream seeded by seed.
+    action: PolicyAction = DEFAULT_ACTION
 
     def __post_init__(self) -> None:
         require_enum(self, "policy", ExportPolicy)
+        require_enum(self, "action", PolicyAction)
         require_enum(self, "flight", FlightMode)
         require_int_at_least(self, "seed", 0)
         for name in ("num_ues", "num_uavs", "num_slots"):
@@ -212,8 +217,7 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
     """The environment to fly and the controller that flies it."""
     if config.policy is ExportPolicy.CHECKPOINT:
         # torch is imported only for a checkpoint: the other policies need none of it.
-        from rl.rollout import PolicyController
-        from rl.trainer import load_policy
+        from rl.trainer import load_policy, policy_controller
 
         train_config, ue, uav = load_policy(config.checkpoint)
         env = train_config.env
@@ -226,7 +230,7 @@ def _scenario(config: ExportConfig) -> tuple[EnvConfig, Controller]:
                     f"{option} {given}: checkpoint {config.checkpoint} was trained with {trained} (its networks' "
                     f"input and output sizes depend on it); leave {option} out or give {trained}"
                 )
-        controller: Controller = PolicyController(ue, uav, deterministic=True, partition=env.partition)
+        controller: Controller = policy_controller(ue, uav, config.action, env.partition, config.seed)
     else:
         env = config.env if config.env is not None else EnvConfig()
         controller = {
@@ -398,6 +402,7 @@ def _summary(
         "flight": env.flight.value,
         "policy": config.policy.value,
         "checkpoint": None if config.checkpoint is None else str(config.checkpoint),
+        "action": config.action.value if config.policy is ExportPolicy.CHECKPOINT else None,
         "seed": config.seed,
         "ues": params.num_ues,
         "uavs": params.num_uavs,
@@ -483,6 +488,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=FlightMode.RUCKIG.value,
         help="ruckig (the flight chain, default) or ideal (the paper's kinematics, stream synthesised)",
     )
+    p.add_argument(
+        "--action",
+        choices=[a.value for a in PolicyAction],
+        help=f"how a checkpoint's policy acts (rl.policy_action; default {DEFAULT_ACTION.value}: sampled, as "
+        "trained, from a stream seeded by --seed)",
+    )
     add_scenario_arguments(p, note=", or the checkpoint's", seed_help="episode seed (>= 0; default 0)")
     add_config_arguments(p, root=CONFIG_ROOT)
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the region's origin (default ArduPilot SITL's CMAC)")
@@ -511,6 +522,8 @@ def config_from_args(args: argparse.Namespace) -> ExportConfig:
         # The file, then the scenario flags, then each --set, as in every CLI (mec.cli).
         env = configured(args, EnvConfig, EnvConfig(), root=CONFIG_ROOT)
         counts = dict.fromkeys(counts)
+    if args.action is not None and args.checkpoint is None:
+        raise ValueError("--action applies to a checkpoint's policy; a baseline policy acts its own way")
     return ExportConfig(
         env=env,
         out=args.out,
@@ -525,6 +538,7 @@ def config_from_args(args: argparse.Namespace) -> ExportConfig:
         signing_key_file=args.signing_key,
         force=args.force,
         allow_violations=args.allow_violations,
+        action=DEFAULT_ACTION if args.action is None else PolicyAction(args.action),
     )
 
 
@@ -535,7 +549,9 @@ def describe(result: ExportResult) -> str:
     counts = ", ".join(f"{kind} {n}" for kind, n in s["messages"]["by_type"].items())
     lines = [
         f"{result.tlog}: {s['messages']['total']} frames, {s['slots'] * s['slot_s']:.0f} s, {s['uavs']} UAVs "
-        f"(sysids 1..{s['uavs']}), {s['ues']} UEs; {s['policy']} policy, {s['flight']} flight "
+        f"(sysids 1..{s['uavs']}), {s['ues']} UEs; {s['policy']} policy"
+        + (f" (--action {s['action']})" if s.get("action") else "")
+        + f", {s['flight']} flight "
         f"({s['stream']['kind']}), seed {s['seed']}, {'signed' if s['signed'] else 'unsigned'}",
         f"  messages: {counts}",
         f"  episode: weighted energy {ep['weighted_energy_j']:.1f} J, deadline met {ep['deadline_met_wc']:.3f} "

@@ -8,7 +8,8 @@
 ``random``     uniform actions over the boxes (``rl.baselines.RandomController``).
 ``greedy``     the paper's Greedy benchmark (``mec.greedy.GreedyController``): every slot the least planned
                energy on what the agents know, the UAVs flying the cheapest command of a discrete set.
-``checkpoint`` a trained policy's mean actions (``rl.rollout.PolicyController``, deterministic).
+``checkpoint`` a trained policy (``rl.rollout.PolicyController``), acting as ``--action`` says
+               (rl.policy_action: by default sampled, as trained, from a stream seeded by the episode seed).
 
 How the centroid pilot behaves. Nearest-UAV association makes "the UEs a UAV serves" its Voronoi cell
 among the UEs, so flying every UAV to the centroid of its cell is Lloyd's iteration: the UAVs spread

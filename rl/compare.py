@@ -7,9 +7,22 @@ figure, the mean and standard deviation over the group's seeds of each run's mea
 ``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
 adds the baselines of ``rl.baselines``, the uniform-random policy, the heuristic of ``mec.inspect`` and the
 paper's Greedy (``mec.greedy``), evaluated on the same scenario and flight mode (``--baseline-episodes``
-worlds, seeds 0..2), with progress on stderr. The convergence curves
+worlds, seeds 0..2, rl.trainer.evaluation_episode's worlds), with progress on stderr; and the best-response
+rows of ``mec.best_response`` (its UEs-and-UAVs row, ``ue_uav_best``, with the UAVs hovering at their starts
+and at their UEs' centroids, full knowledge per slot: ``best_response_start``, ``best_response_centroids``) on
+those very worlds (rl.score). The convergence curves
 themselves: ``python -m rl.plot RUN_DIR ... --out curves.png`` (the same grouping), or each run's TensorBoard
 scalars (``tensorboard --logdir runs``).
+
+Every row also has ``ue_score``, the normalised UE score S = (R - R_random) / (R_ceiling - R_random) of rl.score
+(R_ceiling: best_response_centroids' UE reward, a per-slot full-knowledge reference, not a bound: S > 1 is
+possible). A baseline's S (and a best-response row's) is per seed on the very worlds of its own rows. A
+learner's rows are training episodes, whose worlds change with every iteration; its S uses R_random and
+R_ceiling over the baselines' worlds of its scenario (seeds 0..2 x ``--baseline-episodes``), the same
+distribution of worlds, not the same draws (with 20 worlds a seed, the random policy's UE reward varies by
++- 0.004 from seed to seed: docs/results.md). The references are cached (rl.score, ``--reference-cache``)
+and cost, the first time, one random evaluation and some 40-60 s per world-episode of best responses (60
+world-episodes at the defaults; ``--baselines`` adds 60 more at the starts); ``--no-score`` leaves S out.
 """
 
 from __future__ import annotations
@@ -21,9 +34,11 @@ import json
 import sys
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from mec.best_response import Placement
 from mec.cli import add_progress_arguments, parse_count, run_cli
 from mec.config_io import to_jsonable
 from mec.core import EnvConfig
@@ -32,9 +47,24 @@ from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
 from rl.maddpg import MaddpgConfig
 from rl.mappo import MappoConfig
+from rl.score import (
+    CEILING,
+    CEILING_ROW,
+    ReferenceCache,
+    References,
+    add_score_arguments,
+    best_response_worlds,
+    missing_best_response_slots,
+    missing_world_slots,
+    normalised_score,
+    random_worlds,
+    references,
+)
 from rl.trainer import CONFIG, METRICS, evaluation_episode
 
 FIGURES = ("weighted_energy_j", "ue_energy_j", "uav_energy_j", "deadline_met_wc", "deadline_met_real", "ue_reward")
+#: The normalised UE score of every row (rl.score), beside FIGURES.
+SCORE = "ue_score"
 PROG = "python -m rl.compare"
 BASELINE_SEEDS = 3  # seeds 0..2 (module docstring)
 
@@ -105,20 +135,55 @@ def baseline_envs(runs: list[Path], configs: list[TrainConfig]) -> dict[str, Env
 
 
 def baseline_figures(
-    env: EnvConfig, baseline: Baseline, episodes: int, seeds: int, progress: Progress | None = None
+    env: EnvConfig,
+    baseline: Baseline,
+    episodes: int,
+    seeds: int,
+    progress: Progress | None = None,
+    cache: ReferenceCache | None = None,
 ) -> list[dict[str, float]]:
+    """The FIGURES of a baseline per seed, each the mean over that seed's evaluation worlds; the random
+    policy's read from (or stored in) the cache of rl.score's references, which are its very numbers."""
     out = []
     for seed in range(seeds):
+        if baseline is Baseline.RANDOM and cache is not None:
+            worlds = random_worlds(env, episodes, seed, cache)
+            out.append({key: float(np.mean([w[key] for w in worlds])) for key in FIGURES})
+            if progress is not None:
+                progress.update(env.params.scenario.num_slots)
+            continue
         summary = evaluation_episode(env, controller_for(baseline, seed), episodes, seed, progress)
         out.append({key: float(np.mean(getattr(summary, key))) for key in FIGURES})
     return out
 
 
-def table(groups: dict[str, list[dict[str, float]]]) -> str:
-    lines = ["| policy | seeds | " + " | ".join(FIGURES) + " |", "|---|---|" + "---|" * len(FIGURES)]
+#: The best-response rows of --baselines: name -> where the UAVs hover (mec.best_response.Placement).
+BEST_RESPONSE_ROWS = {"best_response_start": Placement.START, "best_response_centroids": Placement.CENTROIDS}
+
+
+def best_response_figures(
+    env: EnvConfig, placement: Placement, episodes: int, seeds: int, cache: ReferenceCache, progress: Progress | None
+) -> list[dict[str, float]]:
+    """mec.best_response's ue_uav_best row per seed on the baselines' evaluation worlds (rl.score), FIGURES each
+    the mean over the worlds."""
+    config = dataclasses.replace(CEILING, placement=placement)
+    out = []
+    for seed in range(seeds):
+        worlds = best_response_worlds(env, episodes, seed, config, cache, progress)
+        out.append({key: float(np.mean([w[CEILING_ROW][key] for w in worlds])) for key in FIGURES})
+    return out
+
+
+def table(groups: dict[str, list[dict[str, Any]]]) -> str:
+    """The markdown table: FIGURES, then ue_score where the rows have it ("n/a" where S is undefined)."""
+    keys = FIGURES + ((SCORE,) if any(SCORE in r for runs in groups.values() for r in runs) else ())
+    lines = ["| policy | seeds | " + " | ".join(keys) + " |", "|---|---|" + "---|" * len(keys)]
     for name, runs in groups.items():
         cells = []
-        for key in FIGURES:
+        for key in keys:
+            if any(r.get(key) is None for r in runs):
+                cells.append("n/a")
+                continue
             values = np.array([r[key] for r in runs])
             digits = 3 if abs(values.mean()) < 10 else 0
             cells.append(f"{values.mean():.{digits}f} ± {values.std():.{digits}f}")
@@ -126,33 +191,87 @@ def table(groups: dict[str, list[dict[str, float]]]) -> str:
     return "\n".join(lines)
 
 
+def env_key(env: EnvConfig) -> str:
+    """One text per scenario (the environment the baselines are evaluated in), to group runs by."""
+    return json.dumps(to_jsonable(env), sort_keys=True)
+
+
+def pooled_score(r: float, references: list[References]) -> float | None:
+    """S of a training figure r against the references of several seeds' worlds, pooled (their means over
+    all the worlds); None where S is undefined (rl.score.normalised_score)."""
+    r_random = float(np.mean([w["ue_reward"] for refs in references for w in refs.random]))
+    r_ceiling = float(np.mean([w["ue_reward"] for refs in references for w in refs.ceiling]))
+    try:
+        return normalised_score(r, r_random, r_ceiling)
+    except ValueError:
+        return None
+
+
+def seed_score(r: float, references: References) -> float | None:
+    """S of a figure r of one seed's evaluation worlds against that seed's references; None where undefined."""
+    try:
+        return normalised_score(r, references.random_ue_reward, references.ceiling_ue_reward)
+    except ValueError:
+        return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("runs", nargs="+", type=Path, help="run folders of python -m rl.train")
     p.add_argument("--last", type=parse_count, default=20, help="training episodes averaged at the end of each run")
     p.add_argument(
-        "--baselines", action="store_true", help="add the random policy, the heuristic and Greedy (rl.baselines)"
+        "--baselines",
+        action="store_true",
+        help="add the random policy, the heuristic and Greedy (rl.baselines) and mec.best_response's rows",
     )
     p.add_argument("--baseline-episodes", type=parse_count, default=20, help="worlds per baseline evaluation seed")
     p.add_argument("--json", action="store_true", help="print the groups as JSON instead of a table")
+    add_score_arguments(p)
     add_progress_arguments(p)
     return p
 
 
+def _references(args: argparse.Namespace, envs: dict[str, EnvConfig], cache: ReferenceCache) -> dict[str, list]:
+    """rl.score's references of every scenario among the runs, per baseline seed: {env_key: [References]}."""
+    out: dict[str, list[References]] = {}
+    episodes = args.baseline_episodes
+    missing = sum(missing_world_slots(env, episodes, s, cache) for env in envs.values() for s in range(BASELINE_SEEDS))
+    if missing:
+        print(
+            f"{PROG}: computing the normalised score's references (rl.score: the random policy and mec.best_response, "
+            f"some 40-60 s per world-episode of the default scenario) for {len(envs)} scenario(s), {BASELINE_SEEDS} "
+            f"seeds x {episodes} worlds; cached in {args.reference_cache} (--no-score leaves them out)",
+            file=sys.stderr,
+            flush=True,
+        )
+    enabled = bool(missing) and not args.no_progress
+    with Progress(missing, unit="world-slots", desc="references", enabled=enabled, log_every_s=args.log_every) as p:
+        for key, env in envs.items():
+            out[key] = [references(env, episodes, s, cache, p) for s in range(BASELINE_SEEDS)]
+    return out
+
+
 def _run(args: argparse.Namespace) -> int:
-    groups: dict[str, list[dict[str, float]]] = defaultdict(list)
-    configs = []
+    groups: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    configs, learners = [], []
     for run in args.runs:
         name, figures, config = run_figures(run, args.last)
         groups[name].append(figures)
         configs.append(config)
+        learners.append((figures, _baseline_env(config)))
     check_one_config_per_group(args.runs, configs)
     envs = baseline_envs(args.runs, configs) if args.baselines else {}
+    cache = ReferenceCache(args.reference_cache)
+    scenarios = {} if args.no_score else {env_key(env): env for _, env in learners}
+    references = _references(args, scenarios, cache)
+    for figures, env in learners if references else ():
+        figures[SCORE] = pooled_score(figures["ue_reward"], references[env_key(env)])
     if envs:
         print(
             f"{PROG}: evaluating the baselines ({', '.join(b.value for b in Baseline)}) in the runs' "
-            f"{' and '.join(envs)} environments, {BASELINE_SEEDS} seeds x {args.baseline_episodes} episodes each; "
-            "the table goes to stdout",
+            f"{' and '.join(envs)} environments, {BASELINE_SEEDS} seeds x {args.baseline_episodes} episodes each, "
+            f"and mec.best_response's rows ({', '.join(BEST_RESPONSE_ROWS)}) on the same worlds; the table goes to "
+            "stdout",
             file=sys.stderr,
             flush=True,
         )
@@ -163,8 +282,22 @@ def _run(args: argparse.Namespace) -> int:
         for flight, env in envs.items():
             for baseline in Baseline:
                 groups[f"{baseline.value}/{flight}"] = baseline_figures(
-                    env, baseline, args.baseline_episodes, BASELINE_SEEDS, progress
+                    env, baseline, args.baseline_episodes, BASELINE_SEEDS, progress, cache
                 )
+    for flight, env in envs.items():
+        for row, placement in BEST_RESPONSE_ROWS.items():
+            config = dataclasses.replace(CEILING, placement=placement)
+            episodes = args.baseline_episodes
+            missing = sum(missing_best_response_slots(env, episodes, s, config, cache) for s in range(BASELINE_SEEDS))
+            enabled = bool(missing) and not args.no_progress
+            with Progress(missing, unit="world-slots", desc=row, enabled=enabled, log_every_s=args.log_every) as p:
+                groups[f"{row}/{flight}"] = best_response_figures(
+                    env, placement, args.baseline_episodes, BASELINE_SEEDS, cache, p
+                )
+        if references:
+            for name in [f"{b.value}/{flight}" for b in Baseline] + [f"{r}/{flight}" for r in BEST_RESPONSE_ROWS]:
+                for seed, figures in enumerate(groups[name]):
+                    figures[SCORE] = seed_score(figures["ue_reward"], references[env_key(env)][seed])
     if args.json:
         print(json.dumps(groups))
     else:

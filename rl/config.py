@@ -68,7 +68,7 @@ class TrainConfig:
     n_envs: int = 4
     seed: int = 0
     device: Device = Device.CPU
-    eval_episodes: int = 10  # deterministic evaluation at the end of training (summary.json)
+    eval_episodes: int = 10  # the evaluation at the end of training, sampled as trained (summary.json)
     # Torch threads for small MLPs: one while the environment steps (the flight workers want the other
     # core), two for the PPO update, when nothing else runs (measured: 1.2 s -> 0.74 s per update).
     rollout_threads: int = 1

@@ -1,8 +1,10 @@
-"""``python -m rl.diagnose --checkpoint PATH [--episodes 4] [--flight F] [--seed 0] [--deterministic] [--json]``:
+"""``python -m rl.diagnose --checkpoint PATH [--episodes 4] [--flight F] [--seed 0] [--action A] [--json]``:
 what a trained policy does, and what each of its decisions costs it against the heuristic's way.
 
-Behaviour, over every UE-slot and UAV-slot of the episodes (the policy sampled as in training, or its
-means with ``--deterministic``):
+Behaviour, over every UE-slot and UAV-slot of the episodes (the policy acting as ``--action`` says,
+rl.policy_action: sampled as in training by default, from the stream of ``--seed`` that rl.evaluate samples
+from, so the policy row is rl.evaluate's; ``--action decision`` or ``mean`` for the deterministic actions;
+``--deterministic`` is ``--action mean``):
   nearest_share       UEs that pick the UAV nearest to them by the positions they observe (chance: 1/M)
   rho_mean            the offloaded share rho; local_share: UEs computing wholly locally (rho = 0)
   cpu_share_mean      the share of f_u,max the UAVs use (the heuristic uses 1)
@@ -29,9 +31,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 from mec.action_codec import ActionCodec
@@ -39,8 +41,9 @@ from mec.cli import add_progress_arguments, add_seed_argument, parse_count, run_
 from mec.controllers import SlotView
 from mec.heuristic import nearest_uav
 from mec.progress import Progress
+from rl.policy_action import DEFAULT_ACTION, PolicyAction
 from rl.rollout import PolicyController
-from rl.trainer import evaluation_episode, load_policy, summarise
+from rl.trainer import evaluation_episode, load_policy, policy_controller, summarise
 from uavflight.fleet.config import FlightMode
 
 PROG = "python -m rl.diagnose"
@@ -150,11 +153,12 @@ def diagnose(
     episodes: int,
     seed: int,
     flight: FlightMode | None = None,
-    deterministic: bool = False,
+    action: PolicyAction = DEFAULT_ACTION,
     progress: Callable[[int], Progress] | None = None,
-) -> dict[str, dict[str, float]]:
-    """{override name: figures} for the policy itself and every counterfactual (module docstring); progress, if
-    given, makes the Progress that counts the slots of every row from their number."""
+) -> dict[str, dict[str, Any]]:
+    """{override name: figures} for the policy itself and every counterfactual (module docstring), the policy
+    acting as `action` says; progress, if given, makes the Progress that counts the slots of every row from
+    their number."""
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes = {episodes!r}: must be a whole number >= 1")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -163,16 +167,17 @@ def diagnose(
     env = config.env
     if flight is not None:
         env = env.with_flight(flight)
-    policy = PolicyController(ue, uav, deterministic=deterministic, partition=config.env.partition)
-    out: dict[str, dict[str, float]] = {}
+    # Its sampling stream restarts at every episode: the same policy samples in every row, where the decisions
+    # allow, and the policy row is rl.evaluate's.
+    policy = policy_controller(ue, uav, action, config.env.partition, seed)
+    out: dict[str, dict[str, Any]] = {}
     with contextlib.ExitStack() as stack:
         slots = len(Override) * env.params.scenario.num_slots
         counter = None if progress is None else stack.enter_context(progress(slots))
         for override in Override:
-            torch.manual_seed(seed)  # the same policy samples in every row, where the decisions allow
             controller = DiagnosticController(policy, override)
             figures = summarise(evaluation_episode(env, controller, episodes, seed, counter))
-            out[override.value] = {**controller.behaviour.figures(), **figures}
+            out[override.value] = {"action": action.value, **controller.behaviour.figures(), **figures}
     return out
 
 
@@ -198,17 +203,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--flight", choices=[f.value for f in FlightMode], help="flight mode (default: the checkpoint's)")
     add_seed_argument(p, help_text="seed of the worlds and of the policy's samples (>= 0; default 0)")
-    p.add_argument("--deterministic", action="store_true", help="the policy's mean actions instead of samples")
+    acting = p.add_mutually_exclusive_group()
+    acting.add_argument(
+        "--action",
+        choices=[a.value for a in PolicyAction],
+        default=DEFAULT_ACTION.value,
+        help="how the policy acts (rl.policy_action; default %(default)s: sampled, as trained, from the stream of "
+        "--seed that rl.evaluate samples from)",
+    )
+    acting.add_argument(
+        "--deterministic",
+        action="store_const",
+        const=PolicyAction.MEAN.value,
+        dest="action",
+        help="the policy's mean actions: --action mean",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_progress_arguments(p)
     return p
 
 
-def format_table(rows: dict[str, dict[str, float]]) -> str:
+def format_table(rows: dict[str, dict[str, Any]]) -> str:
     width = max(len(k) for k in ROW_KEYS)
     lines = [f"{'':<{width}}" + "".join(f"{name:>11}" for name in rows)]
     for key in ROW_KEYS:
         lines.append(f"{key:<{width}}" + "".join(f"{row[key]:>11.4g}" for row in rows.values()))
+    actions = sorted({str(row.get("action")) for row in rows.values()})
+    lines.append(f"(the policy acting by --action {', '.join(actions)})")
     return "\n".join(lines)
 
 
@@ -225,7 +246,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         return Progress(slots, unit="slots", desc="diagnose", enabled=not args.no_progress, log_every_s=args.log_every)
 
-    rows = diagnose(args.checkpoint, args.episodes, args.seed, flight, args.deterministic, progress)
+    rows = diagnose(args.checkpoint, args.episodes, args.seed, flight, PolicyAction(args.action), progress)
     print(json.dumps(rows) if args.json else format_table(rows))
     return 0
 

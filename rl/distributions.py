@@ -9,7 +9,9 @@ Gaussian: a state-dependent mean and a learned, state-independent log standard d
 are not bounded; the environment clips them into the box (and counts it), which is the boundary effect
 the paper's Beta policy removes. Log-probabilities are of the unclipped sample.
 
-Deterministic actions are the Beta mean alpha / (alpha + beta) and the Gaussian mean.
+The heads' ``mode`` is their per-component mean, the Beta's alpha / (alpha + beta) and the Gaussian's mean:
+the ``--action mean`` of rl.policy_action (its name is the MAPPO reference's). The deterministic decision
+(``--action decision``, rl.decision) is built from median, mode and argmax_probabilities below.
 """
 
 from __future__ import annotations
@@ -18,9 +20,11 @@ import math
 from enum import Enum
 from typing import ClassVar
 
+import numpy as np
 import torch
+from scipy import special
 from torch import nn
-from torch.distributions import Beta, Distribution, Independent, Normal
+from torch.distributions import Beta, Categorical, Distribution, Independent, Normal
 
 #: How far inside (0, 1) stored Beta actions are clamped before their log-probability is taken.
 BETA_EDGE = 1e-6
@@ -78,6 +82,134 @@ class GaussianHead(nn.Module):
     @staticmethod
     def mode(dist: Distribution) -> torch.Tensor:
         return dist.mean
+
+
+def beta_median(concentration1: torch.Tensor, concentration0: torch.Tensor) -> torch.Tensor:
+    """The median of Beta(alpha = concentration1, beta = concentration0), elementwise (broadcast).
+
+    Neither torch nor the Beta has it in closed form; it is the root of I_x(alpha, beta) = 1/2, the
+    regularised incomplete beta function, which scipy.special.betaincinv inverts to float64 accuracy. Computed
+    on the CPU in float64, returned in concentration1's dtype and device, without a gradient (what it serves
+    is a deterministic action). Why a median rather than the mean: rho = max(rho_hat, 0) is a monotone map
+    of the action, so the median action decodes to the median decision (the mean does not: a Beta whose mass
+    lies mostly below the local threshold can have its mean above it).
+    """
+    a, b = (t.detach().to("cpu", torch.float64).numpy() for t in (concentration1, concentration0))
+    if not (np.all(a > 0) and np.all(b > 0)):  # NaN fails too
+        raise ValueError("beta_median: every concentration must be > 0 (and not NaN)")
+    median = special.betaincinv(a, b, 0.5)
+    return torch.from_numpy(np.asarray(median)).to(dtype=concentration1.dtype, device=concentration1.device)
+
+
+def median(dist: Beta | Normal) -> torch.Tensor:
+    """The median of each of a Beta's or a Normal's components: beta_median, or the Normal's mean. For a
+    Normal whose draws the environment clips into [0, 1], clip(median) is the median of the clipped draw."""
+    if isinstance(dist, Beta):
+        return beta_median(dist.concentration1, dist.concentration0)
+    if isinstance(dist, Normal):
+        return dist.mean
+    raise ValueError(f"median: a Beta or a Normal, got {type(dist).__name__}")
+
+
+#: Equal cells of [0, 1] over which argmax_probabilities integrates (midpoint rule); its tests hold it to Monte
+#: Carlo counts within 4 standard errors. 1024 cells resolve a Beta whose standard deviation is 0.01 (alpha +
+#: beta near 2,500) with 10 cells per standard deviation.
+QUADRATURE_CELLS = 1024
+#: Batch rows integrated at once: (rows, M, cells) float64 arrays of some 40 MB at M = 5.
+_QUADRATURE_ROWS = 1024
+
+
+def _clipped_cells(dist: Beta | Normal, cells: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The law of clip(X, 0, 1) on `cells` equal cells of (0, 1), float64, each (..., cells) or (...):
+    (mass of each cell, CDF at each cell's midpoint, the atom at 0, the atom at 1).
+
+    A Beta has no atoms; its cells' masses are the midpoint rule's, normalised to sum to 1 (the CDF at a
+    midpoint is the masses below it plus half its own). A Normal's masses are differences of its exact CDF,
+    which the clipping turns into atoms at 0 and 1 (what the environment does with its draws)."""
+    edges = torch.linspace(0.0, 1.0, cells + 1, dtype=torch.float64)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    if isinstance(dist, Beta):
+        a, b = (t.detach().to(torch.float64)[..., None] for t in (dist.concentration1, dist.concentration0))
+        # The log-density up to its constant, which the normalisation removes (Beta.log_prob's lgammas per
+        # cell would cost most of the time); less its largest value, so that exp cannot overflow.
+        log_density = (a - 1.0) * mid.log() + (b - 1.0) * (-mid).log1p()
+        mass = (log_density - log_density.amax(-1, keepdim=True)).exp()
+        mass = mass / mass.sum(-1, keepdim=True)
+        zero = torch.zeros(mass.shape[:-1], dtype=torch.float64)
+        return mass, mass.cumsum(-1) - 0.5 * mass, zero, zero
+    if isinstance(dist, Normal):
+        loc, scale = (t.detach().to(torch.float64)[..., None] for t in (dist.loc, dist.scale))
+        law = Normal(loc, scale, validate_args=False)
+        cdf = law.cdf(edges)
+        return cdf.diff(dim=-1), law.cdf(mid), cdf[..., 0], 1.0 - cdf[..., -1]
+    raise ValueError(f"a Beta or a Normal, got {type(dist).__name__}")
+
+
+def _rows(dist: Beta | Normal, rows: slice) -> Beta | Normal:
+    """The distribution of the batch rows `rows` of dist with its batch flattened to (rows, M)."""
+    if isinstance(dist, Beta):
+        a, b = (t.reshape(-1, t.shape[-1])[rows] for t in (dist.concentration1, dist.concentration0))
+        return Beta(a, b, validate_args=False)
+    loc, scale = (t.reshape(-1, t.shape[-1])[rows] for t in (dist.loc, dist.scale))
+    return Normal(loc, scale, validate_args=False)
+
+
+def argmax_probabilities(scores: Beta | Normal, cells: int = QUADRATURE_CELLS) -> torch.Tensor:
+    """P(the environment picks m) (..., M), float64, for M independent scores (batch (..., M)): the
+    probability that clip(X_m, 0, 1) is the first largest of the M clipped scores (mec.action_codec's argmax,
+    ties to the lower index), by numerical integration:
+
+        P_m = integral over (0, 1) of f_m(x) prod_{j != m} F_j(x) dx          (ties have probability 0 there)
+              + P(X_m >= 1) prod_{j < m} P(X_j < 1)                           (the clip's atom at 1)
+              + [m = 0] prod_j P(X_j <= 0)                                    (every score at 0: the first wins)
+
+    F_j the CDF of clip(X_j); a Beta's atoms are empty. The most probable association is its argmax, which
+    is not the argmax of the scores' means (a broad score with a lower mean can win more often).
+    """
+    require_cells(cells)
+    batch = scores.batch_shape
+    if len(batch) < 1:
+        raise ValueError("argmax_probabilities: the scores need a batch shape (..., M)")
+    flat = int(np.prod(batch[:-1], dtype=np.int64))
+    out = torch.empty((flat, batch[-1]), dtype=torch.float64)
+    for start in range(0, flat, _QUADRATURE_ROWS):
+        rows = slice(start, min(start + _QUADRATURE_ROWS, flat))
+        mass, cdf, at0, at1 = _clipped_cells(_rows(scores, rows), cells)  # (r, M, G), (r, M)
+        ones = torch.ones_like(cdf[:, :1])
+        before = torch.cat((ones, cdf[:, :-1]), dim=1).cumprod(dim=1)  # prod_{j < m} F_j
+        after = torch.cat((cdf[:, 1:], ones), dim=1).flip(1).cumprod(dim=1).flip(1)  # prod_{j > m} F_j
+        p = (mass * before * after).sum(-1)
+        below_one = torch.cat((torch.ones_like(at1[:, :1]), 1.0 - at1[:, :-1]), dim=1).cumprod(dim=1)
+        p += at1 * below_one
+        p[:, 0] += at0.prod(dim=1)
+        out[rows] = p
+    return out.reshape(batch)
+
+
+def mode(dist: Beta | Normal) -> torch.Tensor:
+    """The mode of each of a Beta's or a Normal's components, in the dtype of its parameters: (alpha - 1) /
+    (alpha + beta - 2) for a Beta with alpha, beta >= 1 (BetaHead's), not both 1 (0.5 for the flat Beta(1, 1),
+    whose every point is a mode); the mean for a Normal.
+
+    For an angle 2 pi x (the UAV heading) the Beta's mode is the mode of the angle's density on the circle: the
+    density vanishes at x = 0 and x = 1, which are one direction, so wrapping the interval onto the circle
+    leaves the Beta's density unchanged. The linear mean and median are no such thing: a broad Beta near alpha =
+    beta has its mean and median near 0.5 (due west) whatever its shape, where its mode still follows it."""
+    if isinstance(dist, Beta):
+        a, b = dist.concentration1, dist.concentration0
+        if not (bool((a >= 1.0).all()) and bool((b >= 1.0).all())):  # NaN fails too
+            raise ValueError("mode: a Beta with alpha, beta >= 1 (unimodal), as BetaHead's")
+        excess = a + b - 2.0
+        return torch.where(excess > 0.0, (a - 1.0) / excess.clamp(min=torch.finfo(a.dtype).tiny), 0.5)
+    if isinstance(dist, Normal):
+        return dist.mean
+    raise ValueError(f"mode: a Beta or a Normal, got {type(dist).__name__}")
+
+
+def require_cells(cells: int) -> None:
+    """ValueError unless cells is a whole number >= 2 (a quadrature grid's)."""
+    if isinstance(cells, bool) or not isinstance(cells, int) or cells < 2:
+        raise ValueError(f"cells = {cells!r}: must be a whole number >= 2")
 
 
 _NO_SHAPE = torch.Size()
@@ -146,3 +278,89 @@ class AssociationThenPartition(Distribution):
         """The deterministic action: the scores' means, then the mean rho of the UAV they pick."""
         scores = self.score_dist.mean
         return torch.cat((scores, self.rho_at(self.chosen(scores)).mean.unsqueeze(-1)), dim=-1)
+
+
+class CategoricalThenPartition(Distribution):
+    """The hybrid UE action: the UAV m ~ Categorical over the M UAVs, then x ~ q_m, the partition's
+    distribution in the branch of UAV m (Beta or Normal; rho_dist holds one per UAV, batch (..., M)). Without
+    rho_dist (DRL+CVX, whose rho the convex step sets) the action is the association alone.
+
+    The action is the UE box of mec.action_codec, as every UE actor's: the one-hot of m as the M scores (its
+    argmax is m, exactly, after the Beta clamp of BetaHead.prepare too), then x. The one-hot is what is
+    stored, so m is read back from it and
+        log_prob(a) = log pi(m) + log q_m(x)                          m = argmax of a's scores,
+        entropy()   = H(pi) + sum_m pi_m H(q_m).
+    The entropy is the joint's, exactly (the chain rule: H(m, x) = H(m) + E_m H(x | m)), since pi's
+    probabilities are explicit; the chosen branch's entropy alone would be a one-sample estimate of the
+    same sum, noisier, and would give the logits no gradient from the partition's entropy.
+    deterministic(): the most probable UAV (ties to the lower index) and the median x of its branch
+    (beta_median's reason), the mean for a Normal (its median).
+    """
+
+    arg_constraints: ClassVar[dict] = {}
+    has_rsample = False
+
+    def __init__(self, association: Categorical, rho_dist: Beta | Normal | None = None) -> None:
+        m = association.logits.shape[-1]
+        if rho_dist is not None and rho_dist.batch_shape != association.logits.shape:
+            raise ValueError(
+                f"the rho distribution's batch shape must be the association's (..., M): "
+                f"{tuple(rho_dist.batch_shape)} != {tuple(association.logits.shape)}"
+            )
+        self.association, self.rho_dist = association, rho_dist
+        self.num_uavs = m
+        event = m + (rho_dist is not None)
+        super().__init__(association.batch_shape, torch.Size((event,)), validate_args=False)
+
+    def chosen(self, value: torch.Tensor) -> torch.Tensor:
+        """The UAV index (...,) of an action (..., M [+ 1]): its scores' argmax."""
+        return value[..., : self.num_uavs].argmax(dim=-1)
+
+    def rho_at(self, index: torch.Tensor) -> Beta | Normal:
+        """The partition's distribution in the branch of UAV `index` (...,)."""
+        d = self.rho_dist
+        if d is None:
+            raise ValueError("this action has no rho: the association alone (the convex partition)")
+
+        def pick(t: torch.Tensor) -> torch.Tensor:
+            return t.gather(-1, index.unsqueeze(-1)).squeeze(-1)
+
+        if isinstance(d, Beta):
+            return Beta(pick(d.concentration1), pick(d.concentration0), validate_args=False)
+        return Normal(pick(d.loc), pick(d.scale), validate_args=False)
+
+    def _action(self, index: torch.Tensor, x: torch.Tensor | None) -> torch.Tensor:
+        scores = nn.functional.one_hot(index, self.num_uavs).to(self.association.logits.dtype)
+        return scores if x is None else torch.cat((scores, x.unsqueeze(-1).to(scores.dtype)), dim=-1)
+
+    def sample(self, sample_shape: torch.Size = _NO_SHAPE) -> torch.Tensor:
+        with torch.no_grad():
+            index = self.association.sample(sample_shape)
+            if self.rho_dist is None:
+                return self._action(index, None)
+            # A draw from every branch, then the chosen one's: independent of the choice, so distributed as a
+            # draw from the chosen branch alone.
+            x = self.rho_dist.sample(sample_shape).gather(-1, index.unsqueeze(-1)).squeeze(-1)
+            return self._action(index, x)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        index = self.chosen(value)
+        logp = self.association.log_prob(index)
+        if self.rho_dist is None:
+            return logp
+        return logp + self.rho_at(index).log_prob(value[..., self.num_uavs])
+
+    def entropy(self) -> torch.Tensor:
+        h = self.association.entropy()
+        if self.rho_dist is None:
+            return h
+        return h + (self.association.probs * self.rho_dist.entropy()).sum(-1)
+
+    def deterministic(self) -> torch.Tensor:
+        """The deterministic action (the class docstring): argmax UAV, then its branch's median x."""
+        index = self.association.logits.argmax(dim=-1)
+        if self.rho_dist is None:
+            return self._action(index, None)
+        branch = self.rho_at(index)
+        x = beta_median(branch.concentration1, branch.concentration0) if isinstance(branch, Beta) else branch.mean
+        return self._action(index, x)

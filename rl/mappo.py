@@ -45,7 +45,8 @@ class MappoConfig:
     gaussian_init_std: float = 0.3
     reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
     # The UE actor: the MLP (default, the paper's form: independent dimensions) or the per-UAV branches with
-    # rho drawn after the association (rl.networks.AutoregressiveUeActor; docs/results.md).
+    # rho drawn after the association (rl.networks.AutoregressiveUeActor; docs/results.md), or the hybrid one: a
+    # Categorical association, then rho from the chosen UAV's branch (rl.networks.HybridUeActor).
     ue_actor: UeActorKind = UeActorKind.MLP
 
     @property
@@ -130,7 +131,8 @@ class MappoGroup(nn.Module):
         config: MappoConfig,
         actor: nn.Module | None = None,
     ) -> None:
-        """actor: a prebuilt actor (the UE group's AutoregressiveUeActor); default Actor(obs_dim, ...)."""
+        """actor: a prebuilt actor (the UE group's AutoregressiveUeActor or HybridUeActor); default
+        Actor(obs_dim, ...)."""
         super().__init__()
         self.config = config
         self.num_agents = num_agents
@@ -144,7 +146,9 @@ class MappoGroup(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs (..., obs_dim) -> (actions (..., action_dim), log-probabilities (...))."""
+        """obs (..., obs_dim) -> (actions (..., action_dim), log-probabilities (...)): a sample, or with
+        deterministic the actor's ``mode`` (every component's mean: ``--action mean``; rl.rollout.PolicyController
+        plays the three actions of rl.policy_action)."""
         dist = self.actor(obs)
         actions = self.actor.mode(dist) if deterministic else dist.sample()
         return actions, dist.log_prob(self.actor.prepare(actions))

@@ -13,19 +13,27 @@ from enum import Enum
 
 import torch
 from torch import nn
-from torch.distributions import Beta, Distribution, Normal
+from torch.distributions import Beta, Categorical, Distribution, Normal
 
-from rl.distributions import AssociationThenPartition, BetaHead, GaussianHead, PolicyDistribution
+from rl.distributions import (
+    AssociationThenPartition,
+    BetaHead,
+    CategoricalThenPartition,
+    GaussianHead,
+    PolicyDistribution,
+)
 
 #: Region-normalised UE-to-UAV offsets are ~0.1-0.7; scaled so the per-UAV branch's tanh layers see O(1).
 OFFSET_SCALE = 4.0
 
 
 class UeActorKind(Enum):
-    """The UE group's actor: the MLP of every group, or the per-UAV autoregressive one (its docstring)."""
+    """The UE group's actor: the MLP of every group, the per-UAV autoregressive one, or the hybrid one (a
+    Categorical association, then rho from the chosen UAV's branch); their docstrings."""
 
     MLP = "mlp"
     AUTOREGRESSIVE = "autoregressive"
+    HYBRID = "hybrid"
 
 
 def mlp(
@@ -42,6 +50,17 @@ def mlp(
         layers += [linear, activation()]
         width = h
     return nn.Sequential(*layers)
+
+
+def uav_branch_inputs(obs: torch.Tensor, embedding: torch.Tensor, num_ues: int, num_uavs: int) -> torch.Tensor:
+    """What each UAV's branch sees (..., M, 3 + width): the UE's offset to that UAV and its distance (both
+    times OFFSET_SCALE), then the trunk's embedding (..., width) of the whole UE observation (mec.spaces:
+    id K, UAV positions 2M, task 1 + Z, own position 2)."""
+    k, m = num_ues, num_uavs
+    uav_xy = obs[..., k : k + 2 * m].unflatten(-1, (m, 2))
+    offset = (uav_xy - obs[..., None, -2:]) * OFFSET_SCALE
+    shared = embedding.unsqueeze(-2).expand(*embedding.shape[:-1], m, embedding.shape[-1])
+    return torch.cat((offset, offset.norm(dim=-1, keepdim=True), shared), dim=-1)
 
 
 class Actor(nn.Module):
@@ -74,6 +93,8 @@ class Actor(nn.Module):
         return self.head.prepare(actions)
 
     def mode(self, dist: Distribution) -> torch.Tensor:
+        """Every component's mean (the MAPPO reference's name): ``--action mean`` of rl.policy_action. The
+        deterministic decision (most probable UAV, median rho, the heading's mode) is rl.decision's."""
         return self.head.mode(dist)
 
 
@@ -125,12 +146,9 @@ class AutoregressiveUeActor(nn.Module):
             self.log_std = nn.Parameter(torch.full((num_uavs + 1,), math.log(gaussian_init_std)))
 
     def forward(self, obs: torch.Tensor) -> Distribution:
-        k, m = self.num_ues, self.num_uavs
+        m = self.num_uavs
         embedding = self.trunk(obs)
-        uav_xy = obs[..., k : k + 2 * m].unflatten(-1, (m, 2))
-        offset = (uav_xy - obs[..., None, -2:]) * OFFSET_SCALE
-        shared = embedding.unsqueeze(-2).expand(*embedding.shape[:-1], m, embedding.shape[-1])
-        features = self.branch(torch.cat((offset, offset.norm(dim=-1, keepdim=True), shared), dim=-1))
+        features = self.branch(uav_branch_inputs(obs, embedding, self.num_ues, m))
         score = self.score_out(features) + self.score_by_index(embedding).unflatten(-1, (m, -1))
         rho = self.rho_out(features)  # (..., M, 1 or 2)
         if self.distribution is PolicyDistribution.BETA:
@@ -152,7 +170,86 @@ class AutoregressiveUeActor(nn.Module):
         return GaussianHead.prepare(actions)
 
     def mode(self, dist: Distribution) -> torch.Tensor:
+        """The scores' means, then the mean rho of the UAV they pick: ``--action mean`` (rl.policy_action); the
+        deterministic decision is rl.decision's."""
         return dist.mean
+
+
+class HybridUeActor(nn.Module):
+    """UE observation -> CategoricalThenPartition: the UAV drawn from a Categorical over the M UAVs, then
+    rho_hat's x from a Beta (b-MAPPO) or a Normal (Pure-MAPPO) of the chosen UAV's branch.
+
+    The standard PPO treatment of a discrete choice beside a continuous one: the association is a
+    Categorical with exact log-probabilities and entropy, not the argmax of M continuous scores. The branches
+    are the autoregressive actor's (uav_branch_inputs: one network shared over the UAVs, each UAV's branch
+    seeing the trunk's embedding with the UE's offset to that UAV and its distance). Branch m gives the
+    association's logit m, plus a term per UAV index, a linear map of the embedding (as
+    AutoregressiveUeActor's scores: a preference by index stays easy), and the distribution of x given m
+    (Beta alpha, beta = softplus + 1, or a Normal with one learned, state-independent log-std). The action is
+    the UE box of every UE actor (CategoricalThenPartition). with_rho False (the convex partition, which
+    sets rho itself) leaves the association alone. Output layers start with gain 0.01 and zero bias (the
+    Gaussian mean's bias 0.5): a uniform association and x centred in the box, as the MLP actor starts.
+    """
+
+    def __init__(
+        self,
+        num_ues: int,
+        num_uavs: int,
+        obs_dim: int,
+        hidden: tuple[int, ...],
+        distribution: PolicyDistribution,
+        gaussian_init_std: float,
+        *,
+        with_rho: bool = True,
+    ) -> None:
+        super().__init__()
+        if obs_dim < num_ues + 2 * num_uavs + 2:
+            raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
+        if not gaussian_init_std > 0:
+            raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
+        self.num_ues, self.num_uavs, self.distribution, self.with_rho = num_ues, num_uavs, distribution, with_rho
+        self.trunk = mlp(obs_dim, hidden)
+        # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
+        self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
+        self.logit_out = nn.Linear(hidden[-1], 1)
+        self.logit_by_index = nn.Linear(hidden[-1], num_uavs)
+        outputs = [self.logit_out, self.logit_by_index]
+        if with_rho:
+            self.rho_out = nn.Linear(hidden[-1], 2 if distribution is PolicyDistribution.BETA else 1)
+            outputs.append(self.rho_out)
+        for out in outputs:
+            nn.init.orthogonal_(out.weight, gain=0.01)
+            nn.init.zeros_(out.bias)
+        if with_rho and distribution is PolicyDistribution.GAUSSIAN:
+            nn.init.constant_(self.rho_out.bias, 0.5)
+            self.log_std = nn.Parameter(torch.full((1,), math.log(gaussian_init_std)))
+
+    def forward(self, obs: torch.Tensor) -> CategoricalThenPartition:
+        embedding = self.trunk(obs)
+        return self.head(embedding, uav_branch_inputs(obs, embedding, self.num_ues, self.num_uavs))
+
+    def head(self, embedding: torch.Tensor, branch_inputs: torch.Tensor) -> CategoricalThenPartition:
+        """The distribution from the trunk's embedding (..., width) and the branches' inputs (..., M, 3 + width)."""
+        features = self.branch(branch_inputs)  # (..., M, width)
+        logits = self.logit_out(features).squeeze(-1) + self.logit_by_index(embedding)
+        association = Categorical(logits=logits, validate_args=False)
+        if not self.with_rho:
+            return CategoricalThenPartition(association)
+        rho = self.rho_out(features)  # (..., M, 2 or 1)
+        if self.distribution is PolicyDistribution.BETA:
+            softplus = nn.functional.softplus
+            x_dist: Beta | Normal = Beta(softplus(rho[..., 0]) + 1.0, softplus(rho[..., 1]) + 1.0, validate_args=False)
+        else:
+            x_dist = Normal(rho[..., 0], self.log_std.exp().expand_as(rho[..., 0]), validate_args=False)
+        return CategoricalThenPartition(association, x_dist)
+
+    def prepare(self, actions: torch.Tensor) -> torch.Tensor:
+        if self.distribution is PolicyDistribution.BETA:
+            return BetaHead.prepare(actions)
+        return GaussianHead.prepare(actions)
+
+    def mode(self, dist: CategoricalThenPartition) -> torch.Tensor:
+        return dist.deterministic()
 
 
 class Critic(nn.Module):

@@ -9,7 +9,9 @@ global state at its own decision point.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -19,8 +21,10 @@ from mec.controllers import SlotView
 from mec.core import MecCore
 from mec.episode_stats import EpisodeSummary
 from mec.partition import PartitionRule
+from rl.decision import uav_decision, ue_decision
 from rl.maddpg import MaddpgGroup
 from rl.mappo import MappoGroup
+from rl.policy_action import DEFAULT_ACTION, PolicyAction
 
 
 @dataclass
@@ -65,31 +69,65 @@ def env_ue_actions(actions: torch.Tensor, partition: PartitionRule) -> NDArray[n
 
 
 class PolicyController:
-    """The two learning groups as a mec.controllers.Controller (stochastic for training, mean actions for
-    evaluation): they act on their observations alone and leave the view unread. partition: the
-    environment's (EnvConfig.partition); with the convex one the UE group acts on the association only.
-    MADDPG's groups (rl.maddpg.MaddpgGroup) act the same way: their actors' actions, plus the exploration
-    noise they were trained with last unless deterministic."""
+    """The two learning groups as a mec.controllers.Controller, acting as `action` says (rl.policy_action: a
+    draw of the policy, the deterministic decision of rl.decision, or every component's mean) on their
+    observations alone; the view gives the decision the number of UAVs and is otherwise left unread.
+    partition: the environment's (EnvConfig.partition); with the convex one the UE group acts on the
+    association only.
+
+    seed: with PolicyAction.SAMPLE, the seed of the controller's own sampling stream, restarted at every
+    reset, so that an evaluation draws the same actions whenever it is run and leaves torch's global RNG as
+    it found it; None draws from torch's global RNG. MADDPG's groups (rl.maddpg.MaddpgGroup) have
+    deterministic actors: SAMPLE adds the exploration noise they were trained with last, DECISION and MEAN
+    are the actors' own actions."""
 
     def __init__(
         self,
         ue: MappoGroup | MaddpgGroup,
         uav: MappoGroup | MaddpgGroup,
-        deterministic: bool,
+        action: PolicyAction = DEFAULT_ACTION,
         partition: PartitionRule = PartitionRule.LEARNED,
+        seed: int | None = None,
     ) -> None:
-        self.ue, self.uav, self.deterministic, self.partition = ue, uav, deterministic, partition
+        if not isinstance(action, PolicyAction):
+            names = ", ".join(a.value for a in PolicyAction)
+            raise ValueError(f"action = {action!r}: must be a PolicyAction ({names})")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise ValueError(f"seed = {seed!r}: must be a whole number >= 0, or None")
+        self.ue, self.uav, self.action, self.partition, self.seed = ue, uav, action, partition, seed
+        self._rng_state: torch.Tensor | None = None
+        self._restart_stream()
+
+    def _restart_stream(self) -> None:
+        if self.seed is not None:
+            self._rng_state = torch.Generator().manual_seed(self.seed).get_state()
 
     def reset(self, view: SlotView) -> None:
-        pass
+        self._restart_stream()
+
+    def _act(
+        self, group: MappoGroup | MaddpgGroup, observations: NDArray[np.float32], decide: Callable[[Any], torch.Tensor]
+    ) -> torch.Tensor:
+        obs = torch.from_numpy(observations)
+        if self.action is PolicyAction.SAMPLE:
+            if self._rng_state is None:
+                return group.act(obs)[0]
+            with torch.random.fork_rng(devices=[]):
+                torch.set_rng_state(self._rng_state)
+                actions = group.act(obs)[0]
+                self._rng_state = torch.get_rng_state()
+            return actions
+        if self.action is PolicyAction.MEAN or isinstance(group, MaddpgGroup):
+            return group.act(obs, deterministic=True)[0]
+        with torch.no_grad():
+            return decide(group.actor(obs))
 
     def ue_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
-        actions, _ = self.ue.act(torch.from_numpy(observations), self.deterministic)
+        actions = self._act(self.ue, observations, lambda dist: ue_decision(dist, view.params.num_uavs))
         return env_ue_actions(actions, self.partition)
 
     def uav_actions(self, observations: NDArray[np.float32], view: SlotView) -> NDArray[np.float32]:
-        actions, _ = self.uav.act(torch.from_numpy(observations), self.deterministic)
-        return actions.numpy()
+        return self._act(self.uav, observations, uav_decision).numpy()
 
 
 def collect_rollout(core: MecCore, ue: MappoGroup, uav: MappoGroup, seed: int, reward_clip: float) -> Rollout:

@@ -64,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--eval-episodes",
         type=parse_count,
-        help=f"deterministic evaluation episodes at the end (default {default.eval_episodes})",
+        help=f"episodes of the evaluation at the end, the policy sampled as trained (summary.json; default "
+        f"{default.eval_episodes})",
     )
     add_config_arguments(p)
     p.add_argument("--out", type=Path, help="run folder (default runs/ALGO-FLIGHT-seedS)")
@@ -130,7 +131,8 @@ def _run(args: argparse.Namespace) -> int:
     ev = result.evaluation
     print(
         f"done in {result.wall_s:.0f} s -> {result.out_dir}\n"
-        f"evaluation ({ev['episodes']} episodes, deterministic): weighted energy {ev['weighted_energy_j']:.1f} J, "
+        f"evaluation ({ev['episodes']} episodes, --action {ev['action']}): weighted energy "
+        f"{ev['weighted_energy_j']:.1f} J, "
         f"deadline met {ev['deadline_met_wc']:.3f} (worst case) / {ev['deadline_met_real']:.3f} (realised), "
         f"UE reward {ev['ue_reward']:.3f}, UAV reward {ev['uav_reward']:.3f}\n"
         f"curves: python -m rl.plot {shlex.quote(str(result.out_dir))} --out "

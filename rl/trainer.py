@@ -1,5 +1,5 @@
-"""The training loop, top to bottom: iterations of a learner in B worlds, metrics, checkpoints, and a
-deterministic evaluation at the end.
+"""The training loop, top to bottom: iterations of a learner in B worlds, metrics, checkpoints, and an
+evaluation at the end (the policy sampled, as trained, from a seeded stream: rl.policy_action).
 
 The run folder's machinery (the lock, config.json, metrics.csv, TensorBoard, checkpoints, resume, interrupts,
 summary.json, the evaluation) is the Trainer's, the same for every algorithm; what an iteration does is the
@@ -48,7 +48,8 @@ from rl.gae import gae
 from rl.learner import IterationStats, Learner
 from rl.maddpg import MaddpgGroup, MaddpgLearner, build_maddpg_groups
 from rl.mappo import GroupBatch, MappoGroup, UpdateStats
-from rl.networks import AutoregressiveUeActor, UeActorKind
+from rl.networks import AutoregressiveUeActor, HybridUeActor, UeActorKind
+from rl.policy_action import DEFAULT_ACTION, PolicyAction
 from rl.rollout import GroupTrace, PolicyController, collect_rollout
 from rl.run_lock import RunLock
 from uavflight.atomic import write_bytes_atomic
@@ -82,6 +83,22 @@ def derived_seed(seed: int, *stream: int) -> int:
 
 
 EVAL_STREAM = 1_000_003  # stream id for the final evaluation's worlds, apart from any iteration
+#: Stream id of a sampled evaluation's actions (PolicyAction.SAMPLE), apart from its worlds: rl.experiments' since
+#: issue 16, so its sampled rows are these numbers.
+SAMPLING_STREAM = 2_000_003
+
+
+def sampling_seed(seed: int) -> int:
+    """The seed of the sampled actions of an evaluation seeded `seed` (rl.rollout.PolicyController's stream)."""
+    return derived_seed(seed, SAMPLING_STREAM)
+
+
+def policy_controller(
+    ue: PolicyGroup, uav: PolicyGroup, action: PolicyAction, partition: PartitionRule, seed: int
+) -> PolicyController:
+    """The trained groups as the controller of an evaluation seeded `seed`, acting as `action` says
+    (rl.policy_action), the samples of PolicyAction.SAMPLE from that evaluation's own sampling stream."""
+    return PolicyController(ue, uav, action, partition, sampling_seed(seed))
 
 
 def seed_everything(seed: int) -> None:
@@ -99,10 +116,22 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
         if config.env.partition is PartitionRule.CONVEX:
             raise ValueError(
                 "mappo.ue_actor = autoregressive draws rho after the association; with the convex partition "
-                f"(--algo {config.algo.value}) rho is not learned: use mappo.ue_actor = mlp"
+                f"(--algo {config.algo.value}) rho is not learned: use mappo.ue_actor = mlp or hybrid"
             )
         ue_actor = AutoregressiveUeActor(
             layout.num_ues, layout.num_uavs, layout.ue_obs_dim, cfg.ue_hidden, dist, cfg.gaussian_init_std
+        )
+    elif cfg.ue_actor is UeActorKind.HYBRID:
+        # The hybrid actor's association is a Categorical of its own, so with the convex partition it is that
+        # Categorical alone (the one-hot of the UAV, M components).
+        ue_actor = HybridUeActor(
+            layout.num_ues,
+            layout.num_uavs,
+            layout.ue_obs_dim,
+            cfg.ue_hidden,
+            dist,
+            cfg.gaussian_init_std,
+            with_rho=config.env.partition is not PartitionRule.CONVEX,
         )
     ue = MappoGroup(
         layout.ue_obs_dim, ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg, ue_actor
@@ -394,11 +423,13 @@ class Trainer:
         }
         return _episode_rows(stats.episode, iteration, cfg, timings, stats.losses)
 
-    def evaluate(self, episodes: int | None = None) -> dict[str, Any]:
-        """Deterministic evaluation (Beta / Gaussian means) over eval_episodes worlds of one batched episode."""
+    def evaluate(self, episodes: int | None = None, action: PolicyAction = DEFAULT_ACTION) -> dict[str, Any]:
+        """The evaluation over eval_episodes worlds of one batched episode on the run's seed, the policy acting
+        as `action` says (default: sampled, as trained, from its own seeded stream: rl.policy_action); the
+        figures of summarise with "action" first."""
         n = episodes or self.config.eval_episodes
-        policy = PolicyController(self.ue, self.uav, deterministic=True, partition=self.config.env.partition)
-        return summarise(evaluation_episode(self.config.env, policy, n, self.config.seed))
+        policy = policy_controller(self.ue, self.uav, action, self.config.env.partition, self.config.seed)
+        return {"action": action.value, **summarise(evaluation_episode(self.config.env, policy, n, self.config.seed))}
 
     # -- logging ---------------------------------------------------------------------------------------
     def _tensorboard(self) -> Any:

@@ -22,6 +22,13 @@ settings.register_profile("dev", max_examples=200, deadline=None)
 settings.load_profile("ci")
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_cache_home(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """XDG_CACHE_HOME in a folder of the session's, so that what the CLIs cache by default (rl.score's
+    references) is the session's and never the user's; subprocesses the tests start inherit it."""
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache_home"))
+
+
 @pytest.fixture
 def run_main(capsys: pytest.CaptureFixture) -> Callable[..., subprocess.CompletedProcess]:
     """run_main(main, *argv): a CLI's main(argv) called in-process, its exit status and what it printed in a

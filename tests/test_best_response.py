@@ -29,8 +29,9 @@ from mec.best_response import (
 from mec.channel import draw_channel_state
 from mec.heuristic import heuristic_decisions
 from mec.inspect import run_inspection
-from mec.outcome import SlotDecisions
+from mec.outcome import SlotDecisions, evaluate_slot
 from mec.params import PenaltyShape, SystemParams
+from mec.rewards import compute_rewards
 from mec.scenario import draw_positions
 from mec.tasks import draw_tasks
 from uavflight.energy import propulsion_power_w
@@ -41,6 +42,8 @@ FIGURES = {
     "ue_reward",
     "uav_reward",
     "weighted_energy_j",
+    "ue_energy_j",
+    "uav_energy_j",
     "offloading_share",
     "rho_mean",
     "nearest_share",
@@ -207,6 +210,57 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "mec.best_response", *args], capture_output=True, text=True, timeout=120, check=False
     )
+
+
+def test_candidates_sharing_their_transmitters_share_the_plain_scores_numbers() -> None:
+    # SlotProblem.score computes the SINRs once per distinct (world, association, transmitters); every row must
+    # be what evaluate_slot computes for it alone, with its own SINRs.
+    params = _params(5, 3)
+    rng = np.random.default_rng(9)
+    ue, uav = draw_positions(rng, 2, params)
+    tasks = draw_tasks(rng, 2, params)
+    channel = draw_channel_state(params, ue, uav, uav, rng)
+    fly = np.full((2, 3), 138.0)
+    slot = SlotProblem(params, ue, uav, fly, channel, tasks)
+    n = 7
+    association = rng.integers(0, 3, (2 * n, 5))
+    association[1:4] = association[0]  # repeated rows, some with another rho
+    rho = rng.choice([0.0, 0.3, 0.7, 1.0], (2 * n, 5))
+    rho[2] = np.where(rho[0] > 0, 0.5, 0.0)
+    decisions = SlotDecisions(association, rho, rng.uniform(0, 1, (2 * n, 3)), rng.uniform(0, 1, (2 * n, 3, 5)))
+    outcome, terms = slot.score(decisions)
+    for row in range(2 * n):
+        w = row // n
+        one_channel, one_tasks = (_world(x, w) for x in (channel, tasks))
+        d = SlotDecisions(*(np.asarray(x)[row : row + 1] for x in dataclasses.astuple(decisions)))
+        plain = evaluate_slot(params, ue[w : w + 1], one_channel, one_tasks, d)  # its own SINRs, computed alone
+        plain_terms = compute_rewards(params, plain, d, ue[w : w + 1], uav[w : w + 1], fly[w : w + 1])
+        np.testing.assert_array_equal(outcome.sinr_wc[row], plain.sinr_wc[0])
+        np.testing.assert_array_equal(outcome.sinr_real[row], plain.sinr_real[0])
+        np.testing.assert_array_equal(terms.ue_reward[row], plain_terms.ue_reward[0])
+        np.testing.assert_array_equal(terms.uav_reward[row], plain_terms.uav_reward[0])
+
+
+def _world(obj, w: int):
+    """World w of a dataclass of (B, ...) arrays (a channel state, tasks): a batch of one."""
+    values = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        values[f.name] = value[w : w + 1] if isinstance(value, np.ndarray) else value
+    return type(obj)(**values)
+
+
+def test_worlds_played_together_give_each_world_alone_s_numbers() -> None:
+    params = _params(5, 2, slots=3)
+    config = BestResponseConfig(rho_points=5, share_points=4, max_sweeps=2, placement=Placement.CENTROIDS)
+    together = best_response.run_best_response_in_worlds(params, 11, 3, config)
+    seeds = best_response.world_seeds(11, 3)
+    alone = [best_response.run_best_response_in_worlds(params, seeds[i : i + 1], 1, config)[0] for i in range(3)]
+    assert together == alone
+    assert together[0] != together[1]  # three worlds, not one thrice
+    ticks = []
+    best_response.run_best_response_in_worlds(params, 11, 2, config, on_slot=lambda: ticks.append(1))
+    assert len(ticks) == params.scenario.num_slots
 
 
 def test_cli_json_and_table(run_main) -> None:

@@ -89,7 +89,7 @@ def test_each_figure_writes_its_csv_columns_a_png_and_a_table(figure, shared_out
     assert table in done.stdout and "| scheme |" in table and "preset test" in table.lower()
     if figure is not FigureName.CONVERGENCE:
         learners = [r for r in rows if scheme(r["scheme"]).learner]
-        assert {r["action"] for r in learners} == {"sampled", "mean"}
+        assert {r["action"] for r in learners} == {"sampled", "decision"}
         assert {r["eval_seed"] for r in rows} == {str(EVAL_SEED_OFFSET + s) for s in range(TINY.seeds)}
     if figure is FigureName.TRAJECTORIES:
         _, paths = read_csv(folder / "paths.csv")

@@ -461,7 +461,7 @@ def test_rl_compare_baselines_has_a_greedy_row(tiny_run, run_main) -> None:
     assert done.returncode == 0, done.stderr
     groups = json.loads(done.stdout)
     assert len(groups["greedy/ideal"]) == compare.BASELINE_SEEDS
-    assert set(groups["greedy/ideal"][0]) == set(compare.FIGURES)
+    assert set(groups["greedy/ideal"][0]) == {*compare.FIGURES, compare.SCORE}
 
 
 def test_missions_export_policy_greedy_validates(tmp_path, run_main) -> None:

@@ -70,11 +70,20 @@ def test_disabled_progress_prints_nothing_and_bad_intervals_are_refused():
 
 def test_a_long_cli_says_where_its_output_goes_and_shows_progress_on_stderr(run_main):
     scenario = ["--ues", "3", "--uavs", "2", "--set", "env.params.scenario.num_slots=5"]
-    done = run_main(evaluate.main, "--policy", "heuristic", *scenario, "--episodes", "2", "--log-every", "1e-9")
+    args = ["--policy", "heuristic", *scenario, "--episodes", "2", "--log-every", "1e-9"]
+    done = run_main(evaluate.main, *args, "--no-score")
     assert done.returncode == 0
     err = done.stderr.splitlines()
     assert err[0].startswith("python -m rl.evaluate: evaluating the heuristic policy on 2 episodes (")
     assert err[0].endswith("the figures go to stdout")
     assert [line.split(" (")[0] for line in err[1:]] == [f"evaluate: {n}/5 slots" for n in range(1, 6)]
     assert "weighted_energy_j" in done.stdout and "slots" not in done.stdout
+    # The score's references say what they compute, and count its world-slots: the random policy's 2 x 5 at
+    # once, then the best responses' 2 x 5 slot by slot (2 worlds in each).
+    done = run_main(evaluate.main, *args)
+    err = done.stderr.splitlines()[6:]
+    assert err[0].startswith("python -m rl.evaluate: computing the score's references on the same 2 worlds")
+    want = [f"references: {n}/20 world-slots" for n in (10, 12, 14, 16, 18, 20)]
+    assert [line.split(" (")[0] for line in err[1:]] == want
+    assert "ue_score" in done.stdout
     assert run_main(evaluate.main, "--policy", "random", "--log-every", "0").returncode == 2

@@ -41,11 +41,21 @@ def test_every_override_does_what_it_says(checkpoint, capsys):
     assert policy["episodes"] == 2
 
 
-def test_the_deterministic_policy_row_is_rl_evaluate(checkpoint, capsys):
-    assert diagnose.main(["--checkpoint", str(checkpoint), "--episodes", "2", "--deterministic", "--json"]) == 0
+@pytest.mark.parametrize(
+    ("diagnose_flags", "evaluate_flags"),
+    [
+        ([], []),  # both sample by default, from the same stream
+        (["--action", "decision"], ["--action", "decision"]),
+        (["--deterministic"], ["--action", "mean"]),
+    ],
+)
+def test_the_policy_row_is_rl_evaluate(checkpoint, capsys, diagnose_flags, evaluate_flags):
+    args = ["--checkpoint", str(checkpoint), "--episodes", "2", "--json"]
+    assert diagnose.main([*args, *diagnose_flags]) == 0
     row = json.loads(capsys.readouterr().out)["policy"]
-    assert evaluate.main(["--checkpoint", str(checkpoint), "--episodes", "2", "--json"]) == 0
+    assert evaluate.main([*args, *evaluate_flags, "--no-score"]) == 0
     figures = json.loads(capsys.readouterr().out)
+    assert row["action"] == figures["action"]
     for key in ("weighted_energy_j", "ue_reward", "uav_reward", "deadline_met_wc", "collisions"):
         assert row[key] == pytest.approx(figures[key], rel=1e-12), key
 
@@ -56,6 +66,7 @@ def test_the_table_names_every_row_and_figure(checkpoint, capsys):
     header = table.splitlines()[0].split()
     assert header == [o.value for o in diagnose.Override]
     assert all(key in table for key in diagnose.ROW_KEYS)
+    assert table.splitlines()[-1] == "(the policy acting by --action sample)"
 
 
 def test_bad_input_is_refused(checkpoint, tmp_path, capsys):

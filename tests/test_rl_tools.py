@@ -55,20 +55,22 @@ def test_bench_quick_prints_every_section_as_json():
 
 
 def test_compare_reads_a_run_folder(tiny_run, tmp_path, run_main):
-    done = run_main(compare.main, tiny_run, "--last", "2", "--json")
+    done = run_main(compare.main, tiny_run, "--last", "2", "--json", "--baseline-episodes", "2")
     assert done.returncode == 0, done.stderr
     groups = json.loads(done.stdout)
     assert list(groups) == ["bmappo/ideal"] and len(groups["bmappo/ideal"]) == 1
-    assert set(groups["bmappo/ideal"][0]) == set(compare.FIGURES)
+    assert set(groups["bmappo/ideal"][0]) == {*compare.FIGURES, compare.SCORE}
+    done = run_main(compare.main, tiny_run, "--last", "2", "--json", "--no-score")
+    assert set(json.loads(done.stdout)["bmappo/ideal"][0]) == set(compare.FIGURES)
     done = run_main(compare.main, tmp_path, "--last", "2")
     assert done.returncode == 2 and "not a run folder" in done.stderr
 
 
 @pytest.mark.slow
 def test_python_m_rl_compare_prints_the_table(tiny_run):
-    proc = run_cli("rl.compare", str(tiny_run), "--last", "2")
+    proc = run_cli("rl.compare", str(tiny_run), "--last", "2", "--baseline-episodes", "2")
     assert proc.returncode == 0, proc.stderr
-    assert "| bmappo/ideal | 1 |" in proc.stdout
+    assert "| bmappo/ideal | 1 |" in proc.stdout and "| ue_score |" in proc.stdout
 
 
 @pytest.mark.slow
@@ -96,8 +98,19 @@ def test_compare_builds_the_table_with_baselines(tmp_path, run_main):
     proc = run_main(compare.main, *runs, "--last", "2", "--baselines", "--baseline-episodes", "1", "--json")
     assert proc.returncode == 0, proc.stderr
     groups = json.loads(proc.stdout)
-    assert set(groups) == {"bmappo/ideal", "random/ideal", "heuristic/ideal", "greedy/ideal"}
+    assert set(groups) == {
+        "bmappo/ideal",
+        "random/ideal",
+        "heuristic/ideal",
+        "greedy/ideal",
+        "best_response_start/ideal",
+        "best_response_centroids/ideal",
+    }
     assert len(groups["bmappo/ideal"]) == 2 and len(groups["heuristic/ideal"]) == 3
+    # On the very worlds of the references, the random policy scores 0 and the reference 1, seed by seed.
+    assert [row["ue_score"] for row in groups["random/ideal"]] == [0.0, 0.0, 0.0]
+    assert [row["ue_score"] for row in groups["best_response_centroids/ideal"]] == pytest.approx([1.0] * 3, abs=1e-12)
+    assert all(isinstance(row["ue_score"], float) for row in groups["bmappo/ideal"] + groups["heuristic/ideal"])
     proc = run_main(compare.main, *runs, "--last", "2")
     assert "| bmappo/ideal | 2 |" in proc.stdout
     proc = run_main(compare.main, str(tmp_path), "--last", "2")

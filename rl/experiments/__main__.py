@@ -13,8 +13,8 @@ its whole configuration), evaluated on held-out worlds (DIR/evals/); runs and ev
 in DIR are reused, so an interrupted sweep continues where it stopped, and figures sharing DIR share their
 runs. The figure goes to DIR/FIGURE/: results.csv (a row per scheme x x-value x seed, every metric),
 summary.csv (mean and 95 % confidence interval over seeds, Student t), FIGURE.png and summary.md; the table
-also to stdout. A learner's main number is its sampled (stochastic) policy, as trained; its mean-action
-(deterministic) evaluation is in the second table. ``--dry-run`` lists the runs and estimates the wall time.
+also to stdout. A learner's main number is its sampled (stochastic) policy, as trained; its deterministic
+decision (rl.decision) is in the second table. ``--dry-run`` lists the runs and estimates the wall time.
 ``--schemes`` keeps some of the figure's schemes; ``--set`` and ``--config`` reach every run, as in rl.train
 (a path the figure sweeps, and what the sweep's own flags set, excepted).
 """
@@ -217,7 +217,7 @@ def _summary_md(plan: Plan, budget_line: str, command: str, summaries: list[dict
         how = (
             "Each learner point is a python -m rl.train run of its own; every point of seed s is evaluated on the "
             f"held-out worlds of seed {EVAL_SEED_OFFSET} + s. Learners are shown with their sampled (stochastic) "
-            "policy, as trained (their mean-action, deterministic evaluation is the second table)."
+            "policy, as trained (their deterministic decision, rl.decision, is the second table)."
         )
     lines = [
         f"# {figure.title} ({figure.paper})",

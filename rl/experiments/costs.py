@@ -30,8 +30,10 @@ class StepCosts:
     train_per_uav_s: float = 0.127e-3
     ruckig_per_uav_s: float = 0.45e-3  # the flight chain, per UAV-slot, in training and evaluation alike
     learner_factor: tuple[tuple[str, float], ...] = (("mappo", 0.75), ("maddpg", 1.5), ("bmappo-cvx", 1.15))
-    # An evaluation slot against a training slot: a policy's pass (it is evaluated twice, sampled and with mean
-    # actions) and the heuristic's or random's (measured: 1 s for 2 worlds of 200 slots at K = 10..30).
+    # An evaluation slot against a training slot: a policy's pass (it is evaluated twice, sampled and with its
+    # deterministic decision; measured with the mean actions, before issue 17: the decision's association
+    # quadrature took it from 12-20 s to about 30 s for 4 default worlds of 200 slots, IDEAL, 2 busy cores) and
+    # the heuristic's or random's (measured: 1 s for 2 worlds of 200 slots at K = 10..30).
     learner_eval_factor: float = 0.6
     baseline_eval_factor: float = 0.3
     # Greedy's search per world-slot at K = 20, M = 5 (10 evaluations of 2 worlds of 200 slots, K = 10..30:

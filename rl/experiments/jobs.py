@@ -3,8 +3,10 @@ rl.trainer.Trainer, exactly as python -m rl.train runs it, or an evaluation writ
 
 A learner is evaluated twice on the same held-out worlds: with its sampled (stochastic) actions, the policy
 as it was trained and the figures' main number (MADDPG: its actor's actions plus the exploration noise it was
-trained with last, rl.rollout.PolicyController), and with its mean actions (deterministic, what the trainer's
-own summary.json reports); the sampling is seeded from the evaluation's seed. The flight figure's and the
+trained with last, rl.rollout.PolicyController), as rl.evaluate and the trainer's summary.json evaluate it by
+default, the sampling from the evaluation seed's own stream (rl.trainer.sampling_seed: the numbers of the
+earlier global-RNG seeding, same seed); and with its deterministic decision (rl.decision, ``--action
+decision``; the rows were the mean actions before issue 17, which are far worse). The flight figure's and the
 trajectories' UAV paths are recorded per slot through mec.episode.run_episode's hooks.
 """
 
@@ -23,11 +25,10 @@ import numpy as np
 from mec.cli import interrupts_raised
 from mec.config_io import from_jsonable, write_json_atomic
 from rl.experiments.plan import RUNS_DIR, EvalJob, Job, TrainJob
+from rl.policy_action import PolicyAction
 
-#: The stream of an evaluation's seed that seeds a learner's sampled actions (rl.trainer.derived_seed).
-SAMPLING_STREAM = 2_000_003
-#: Learner evaluations: action name -> deterministic (mean actions).
-LEARNER_ACTIONS = (("sampled", False), ("mean", True))
+#: Learner evaluations: the name of its rows (results.csv's action) -> how the policy acts (rl.policy_action).
+LEARNER_ACTIONS = (("sampled", PolicyAction.SAMPLE), ("decision", PolicyAction.DECISION))
 BASELINE_ACTION = "own"
 
 
@@ -78,21 +79,18 @@ def _train(job: TrainJob, out: Path) -> None:
 
 
 def _evaluate(job: EvalJob, out: Path) -> None:
-    import torch
-
     from mec.core import EnvConfig
     from rl.baselines import Baseline, controller_for
-    from rl.rollout import PolicyController
-    from rl.trainer import CHECKPOINT, derived_seed, load_policy
+    from rl.trainer import CHECKPOINT, load_policy, policy_controller
 
     results: dict[str, Any] = {}
     if job.run is not None:
         config, ue, uav = load_policy(out / RUNS_DIR / job.run / CHECKPOINT)
         env = config.env.with_flight(job.flight)
-        for action, deterministic in LEARNER_ACTIONS:
-            torch.manual_seed(derived_seed(job.seed, SAMPLING_STREAM))
-            controller = PolicyController(ue, uav, deterministic=deterministic, partition=env.partition)
-            results[action] = _episode(env, controller, job)
+        for name, action in LEARNER_ACTIONS:
+            # Sampled from the evaluation seed's own stream (rl.trainer.sampling_seed), as rl.evaluate samples.
+            controller = policy_controller(ue, uav, action, env.partition, job.seed)
+            results[name] = _episode(env, controller, job)
     else:
         assert job.env_json is not None and job.policy is not None
         env = from_jsonable(EnvConfig, json.loads(job.env_json))

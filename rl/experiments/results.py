@@ -3,7 +3,8 @@ summary.csv (per scheme x x-value: the mean and the 95 % confidence interval ove
 the paper reports) and summary.md (the figure's main metrics as a markdown table).
 
 A learner has two rows per seed: ``action`` = ``sampled`` (its stochastic policy, as trained: the figures'
-main number) and ``mean`` (its mean actions, deterministic: what rl.train's summary.json reports); a
+main number, and what rl.train's summary.json reports) and ``decision`` (its deterministic decision,
+rl.decision); a
 non-learning scheme one, ``own``; the convergence figure's rows are the training episodes (``training``,
 from each run's metrics.csv, x = the episode).
 
@@ -56,7 +57,7 @@ RESULT_COLUMNS = (
 #: summary.csv: per group of ID_COLUMNS, the seeds and each metric's mean and 95 % half-width.
 SUMMARY_COLUMNS = (*ID_COLUMNS, "seeds", *(f"{k}_{s}" for k in SUMMARY_KEYS for s in ("mean", "ci95")))
 TRAINING_ACTION = "training"
-MAIN_ACTIONS = ("sampled", BASELINE_ACTION)  # what the figures plot; "mean" goes to the second table
+MAIN_ACTIONS = ("sampled", BASELINE_ACTION)  # what the figures plot; "decision" goes to the second table
 CONFIDENCE = 0.95
 #: The convergence table: each run's mean over its last episodes (rl.compare's --last).
 LAST_EPISODES = 20
@@ -206,11 +207,12 @@ def row_name(summary: dict[str, Any], figure: FigureSpec) -> str:
 
 def markdown(figure: FigureSpec, summaries: list[dict[str, Any]], rows: list[dict[str, Any]]) -> str:
     """The figure's tables: its main metrics with the learners' sampled policy and the non-learning schemes,
-    then the learners' mean actions; the convergence figure: each run's last episodes."""
+    then the learners' deterministic decisions; the convergence figure: each run's last episodes."""
     if figure.trains_only:
         return _convergence_markdown(figure, rows)
     parts = []
-    for actions, heading in ((MAIN_ACTIONS, ""), (("mean",), "Learners with their mean (deterministic) actions")):
+    second = (("decision",), "Learners with their deterministic decision (rl.decision)")
+    for actions, heading in ((MAIN_ACTIONS, ""), second):
         chosen = [s for s in summaries if s["action"] in actions]
         if not chosen:
             continue
