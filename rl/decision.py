@@ -18,8 +18,10 @@ on the default b-MAPPO checkpoints (docs/results.md, "What a user evaluates"):
    or median of a spread-out heading is a fixed direction that no draw prefers (a Beta near alpha = beta has
    its mean near 0.5: due west, whatever the state). The decision is the mode of the heading's density on the
    circle, which for a Beta is its mode (rl.distributions.mode); the command's magnitude is the median of
-   ||a|| / a_max. (Measured beside it: the circular mean direction, and the mean acceleration vector a_max
-   E[x_0] E[exp(2 pi i x_1)]; neither did better.)
+   ||a|| / a_max. Measured beside it (docs/results.md): the circular mean direction did no better than the
+   linear mean; the mean acceleration vector a_max E[x_0] E[exp(2 pi i x_1)], nearly a hover, did better
+   beside the UEs' decision (-3.208 against -3.246) and worse beside sampled UEs (-3.211 against -3.145).
+   None of them comes near the sampled UAVs: that is why rl.policy_action samples by default.
 
 Every other component (the UAV's CPU share and split weights) is its median. A UE distribution with its own
 ``deterministic()`` (rl.distributions.CategoricalThenPartition: the most probable UAV, then its branch's

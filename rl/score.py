@@ -116,12 +116,14 @@ class ReferenceCache:
 
 def _random_key(env: EnvConfig, seed: int) -> dict[str, Any]:
     """What decides the random policy's figures: the environment (flight chain included; the number of flight
-    workers changes no number, uavflight.fleet.config), the evaluation's seed and the code."""
+    workers changes no number, uavflight.fleet.config), the evaluation's seed (its actions' streams) and its
+    worlds' seed, and the code."""
     fleet = dataclasses.replace(env.fleet, workers=1)
     return {
         "what": "random",
         "env": to_jsonable(dataclasses.replace(env, fleet=fleet)),
         "seed": seed,
+        "eval_seed": derived_seed(seed, EVAL_STREAM),
         "code": source_digest(),
     }
 

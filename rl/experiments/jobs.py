@@ -24,11 +24,9 @@ import numpy as np
 
 from mec.cli import interrupts_raised
 from mec.config_io import from_jsonable, write_json_atomic
-from rl.experiments.plan import RUNS_DIR, EvalJob, Job, TrainJob
+from rl.experiments.plan import LEARNER_ACTIONS, RUNS_DIR, EvalJob, Job, TrainJob
 from rl.policy_action import PolicyAction
 
-#: Learner evaluations: the name of its rows (results.csv's action) -> how the policy acts (rl.policy_action).
-LEARNER_ACTIONS = (("sampled", PolicyAction.SAMPLE), ("decision", PolicyAction.DECISION))
 BASELINE_ACTION = "own"
 
 
@@ -89,7 +87,7 @@ def _evaluate(job: EvalJob, out: Path) -> None:
         env = config.env.with_flight(job.flight)
         for name, action in LEARNER_ACTIONS:
             # Sampled from the evaluation seed's own stream (rl.trainer.sampling_seed), as rl.evaluate samples.
-            controller = policy_controller(ue, uav, action, env.partition, job.seed)
+            controller = policy_controller(ue, uav, PolicyAction(action), env.partition, job.seed)
             results[name] = _episode(env, controller, job)
     else:
         assert job.env_json is not None and job.policy is not None

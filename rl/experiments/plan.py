@@ -32,6 +32,10 @@ RUNS_DIR, EVALS_DIR = "runs", "evals"
 EVAL_SEED_OFFSET = 10_000
 #: Bumped when an evaluation's JSON changes its meaning, so that older files are not reused.
 EVAL_FORMAT = "uavmec-experiments-eval-v1"
+#: A learner's evaluations: the name of its rows (results.csv's action) and how the policy acts in each
+#: (rl.policy_action.PolicyAction's value). Part of a learner evaluation's key, so that an evaluation made with
+#: other actions (the mean actions, before issue 17) is made again rather than reused.
+LEARNER_ACTIONS = (("sampled", "sample"), ("decision", "decision"))
 #: Every job on one core (module docstring): fixed in each run's config, so its numbers are the executor's none.
 ONE_CORE: tuple[Override, ...] = (("rollout_threads", "1"), ("update_threads", "1"), ("env.fleet.workers", "1"))
 #: The scheme whose configuration gives a non-learning scheme's environment (the learners' partition rule).
@@ -104,6 +108,7 @@ class EvalJob:
             "worlds": self.worlds,
             "seed": self.seed,
             "record_paths": self.record_paths,
+            "actions": [list(a) for a in LEARNER_ACTIONS] if self.run is not None else None,
         }
 
     def describe(self) -> str:
