@@ -25,7 +25,7 @@ def test_ideal_fence_by_hand():
 
 
 def test_command_fence_holds_the_target_to_the_stopping_speed():
-    params = FenceParams(brake_accel_frac=0.5)
+    params = FenceParams(brake_accel_frac=0.5, margin_m=10.0)  # the arithmetic below is for a 10 m margin
     zero = np.zeros((1, 2))
     # 50 m from the east wall: stop 10 m short at 2.5 m/s^2 -> at most sqrt(2 * 2.5 * 40) = 14.1 m/s east.
     cmd, fenced = fence_command(
@@ -114,3 +114,30 @@ def test_ruckig_reference_never_leaves_the_region(start, headings):
         assert flight.flown_pos_xyz_m[..., :2].min() > -1.0
         assert flight.flown_pos_xyz_m[..., :2].max() < LIMITS.region_size_m + 1.0
     fleet.close()
+
+
+def test_a_uav_held_against_each_wall_stays_six_fix_sigmas_inside():
+    """The margin is sized for what the validator reads, fixes with the GNSS noise: the reference and the flown
+    track of a UAV pressed against a wall at a_max for a minute keep 6 sigma of that noise inside the region."""
+    from uavflight.vehicle.params import MultirotorParams
+
+    sigma = MultirotorParams().gnss.horizontal_sigma_m
+    x_max = LIMITS.region_size_m
+    starts = np.array([[[500.0, 100.0], [500.0, 900.0], [100.0, 500.0], [900.0, 500.0]]])
+    pushes = np.array([[[0.0, -5.0], [0.0, 5.0], [-5.0, 0.0], [5.0, 0.0]]])  # each UAV towards its wall
+    wall_axis = np.array([1, 1, 0, 0])
+    fleet = Fleet(1, 4, limits=LIMITS, config=FleetConfig(mode=FlightMode.RUCKIG))
+    fleet.reset(starts, seed=0)
+    dense = np.linspace(0.0, 1.0, 51)
+    nearest_reference, nearest_flown = np.inf, np.inf
+    for _ in range(60):
+        flight = fleet.step(pushes)
+        ref, _, _ = flight.reference.sample(dense)
+        for uav, axis in enumerate(wall_axis):
+            r = ref[..., uav, axis]
+            f = flight.flown_pos_xyz_m[0, uav, :, axis]
+            nearest_reference = min(nearest_reference, r.min(), x_max - r.max())
+            nearest_flown = min(nearest_flown, f.min(), x_max - f.max())
+    fleet.close()
+    assert nearest_reference >= 6 * sigma + LIMITS.tracking_tolerance_m, nearest_reference
+    assert nearest_flown >= 6 * sigma, nearest_flown

@@ -46,8 +46,13 @@ class FenceParams:
     # along the wall's normal whatever its plan does along the wall (measured: at half of a_max random
     # commands took the reference up to 12 m past the wall).
     brake_accel_frac: float = 0.25
-    # Stop this far inside the wall (the autopilot tracks its reference to a few tenths of a metre).
-    margin_m: float = 10.0
+    # Stop this far inside the wall. What a validator reads are the telemetry's fixes, which carry the GNSS
+    # noise (sigma 2.1 m per horizontal axis): the margin covers the reference's overshoot past its braking
+    # point (at most 2.6 m measured), the tracking error (at most 0.6 m) and 6 sigma of the noise (12.7 m),
+    # so that a UAV held against a wall all episode never has a fix outside it (as the altitude tolerance's
+    # 6 sigma; at 10 m the exported missions of policies that hug a wall failed on fixes 0.1-1.7 m out).
+    # It is the separation guard's margin too (uavflight.guidance.separation).
+    margin_m: float = 20.0
 
     def __post_init__(self) -> None:
         require_enum(self, "mode", FenceMode)
