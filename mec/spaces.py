@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +61,17 @@ class Layout:
     def state_dim(self) -> int:
         k, m, z = self.num_ues, self.num_uavs, self.num_types
         return k * (2 + 1 + z + m + 1) + 4 * m + 1
+
+    def persistent_state_columns(self) -> list[int]:
+        """The global state's columns that persist from slot to slot: the UE positions, the UAVs' positions and
+        velocities and the slot index, without the slot's tasks and the UEs' decisions (which are drawn anew
+        every slot and move only that slot's rewards)."""
+        k, m, z = self.num_ues, self.num_uavs, self.num_types
+        uav_at = k * (4 + z + m)
+        return [*range(2 * k), *range(uav_at, self.state_dim)]
+
+    #: Where the UAV action's CPU components (the share of f_u,max in use, then the K split weights) begin.
+    UAV_CPU_FROM: ClassVar[int] = 2
 
     @property
     def ue_action_dim(self) -> int:
@@ -113,9 +125,7 @@ class EpisodeObservations:
         out[..., k + 2 * m + 1 : k + 2 * m + 1 + z] = _identity(z).take(tasks.type_idx, axis=0)
         return out
 
-    def state_base(
-        self, tasks: TaskBatch, uav_xy_m: NDArray, uav_vel_mps: NDArray, slot: int
-    ) -> NDArray[np.float32]:
+    def state_base(self, tasks: TaskBatch, uav_xy_m: NDArray, uav_vel_mps: NDArray, slot: int) -> NDArray[np.float32]:
         """(B, state_dim): global_state_base of this episode's UEs."""
         b, k, m, z = self._b, self._k, self._m, self._z
         p = self.params
@@ -281,4 +291,3 @@ def _write_decisions(params: SystemParams, state: NDArray, association: NDArray,
         one_hot = state[:, k * (3 + z) : k * (3 + z + m)].reshape(b, k, m)
         np.equal(association[..., None], np.arange(m), out=one_hot, casting="unsafe")
     state[:, k * (3 + z + m) : k * (4 + z + m)] = rho
-

@@ -10,6 +10,7 @@ instances of ``MappoGroup``; b-MAPPO and Pure-MAPPO differ only in the actor's d
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import torch
 from torch import nn
@@ -18,6 +19,27 @@ from rl.distributions import PolicyDistribution
 from rl.networks import Actor, Critic, UeActorKind
 from rl.normalization import ValueNorm
 from uavflight.checks import require_enum, require_in_range, require_int_at_least, require_positive
+
+
+class CriticState(Enum):
+    """What the centralised critics see of the global state: all of it (the paper's), or only what persists
+    from slot to slot (mec.spaces.Layout.persistent_state_columns: positions, velocities, the slot index).
+    The slot's tasks and the UEs' decisions are 240 of the default 301 columns, drawn anew every slot and
+    moving only that slot's reward, and a critic fitted on them jumps by several reward units from one slot
+    to the next where the return moves by one (docs/results.md "The advantages' noise")."""
+
+    FULL = "full"
+    PERSISTENT = "persistent"
+
+
+class AdvantageKind(Enum):
+    """The advantage an action part is credited with: GAE on the critic (the MAPPO reference's), or the
+    slot's own reward less the batch's mean reward of the same agent (no critic in it). The second is
+    unbiased for a decision that moves only its own slot's reward (a UE's association and rho; a UAV's CPU
+    share and split, which change no later state) and free of the critic's noise."""
+
+    GAE = "gae"
+    IMMEDIATE = "immediate"
 
 
 @dataclass(frozen=True)
@@ -48,6 +70,11 @@ class MappoConfig:
     # rho drawn after the association (rl.networks.AutoregressiveUeActor; docs/results.md), or the hybrid one: a
     # Categorical association, then rho from the chosen UAV's branch (rl.networks.HybridUeActor).
     ue_actor: UeActorKind = UeActorKind.MLP
+    # What the critics see (CriticState), the UE group's advantage and that of the UAV's CPU components (the
+    # share and the split; the acceleration keeps GAE, with a probability ratio and clipping of its own).
+    critic_state: CriticState = CriticState.FULL
+    ue_advantage: AdvantageKind = AdvantageKind.GAE
+    uav_cpu_advantage: AdvantageKind = AdvantageKind.GAE
 
     @property
     def ue_lambda(self) -> float:
@@ -68,6 +95,9 @@ class MappoConfig:
             ),
         )
         require_enum(self, "ue_actor", UeActorKind)
+        require_enum(self, "critic_state", CriticState)
+        require_enum(self, "ue_advantage", AdvantageKind)
+        require_enum(self, "uav_cpu_advantage", AdvantageKind)
         require_in_range(self, "gamma", 0.0, 1.0)
         require_in_range(self, "gae_lambda", 0.0, 1.0)
         if self.ue_gae_lambda is not None:
@@ -89,7 +119,8 @@ class GroupBatch:
 
     obs (N, obs_dim), actions (N, action_dim), logp (N,), advantages (N,) with N = T B n;
     state (S, state_dim), values_norm (S, n) the critic's normalised values at rollout, returns (S, n)
-    with S = T B.
+    with S = T B. advantages_split (N,): where given, the advantage of the action components from the
+    group's ``split_at`` on (the UAV's CPU components), ``advantages`` then being that of those before it.
     """
 
     obs: torch.Tensor
@@ -99,6 +130,7 @@ class GroupBatch:
     state: torch.Tensor
     values_norm: torch.Tensor
     returns: torch.Tensor
+    advantages_split: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
@@ -110,6 +142,14 @@ class UpdateStats:
     clip_fraction: float
     grad_norm_actor: float
     grad_norm_critic: float
+
+
+def _normalized(adv: torch.Tensor) -> torch.Tensor:
+    return (adv - adv.mean()) / (adv.std() + 1e-8)
+
+
+def _clipped_surrogate(ratio: torch.Tensor, adv: torch.Tensor, clip: float) -> torch.Tensor:
+    return torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv)
 
 
 def _huber(x: torch.Tensor, delta: float) -> torch.Tensor:
@@ -130,16 +170,27 @@ class MappoGroup(nn.Module):
         distribution: PolicyDistribution,
         config: MappoConfig,
         actor: nn.Module | None = None,
+        critic_columns: list[int] | None = None,
+        split_at: int | None = None,
     ) -> None:
         """actor: a prebuilt actor (the UE group's AutoregressiveUeActor or HybridUeActor); default
-        Actor(obs_dim, ...)."""
+        Actor(obs_dim, ...). critic_columns: the state's columns the critic sees (default all). split_at: the
+        first action component of the part that is credited with GroupBatch.advantages_split (an Actor's
+        independent components only)."""
         super().__init__()
         self.config = config
         self.num_agents = num_agents
         if actor is None:
             actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
+        elif split_at is not None:
+            raise ValueError("split_at needs the Actor's independent components, not a prebuilt actor")
+        if split_at is not None and not 0 < split_at < action_dim:
+            raise ValueError(f"split_at = {split_at}: must lie inside the action's {action_dim} components")
         self.actor = actor
-        self.critic = Critic(state_dim, num_agents, config.critic_hidden)
+        self.split_at = split_at
+        self._critic_columns = None if critic_columns is None else torch.as_tensor(critic_columns, dtype=torch.long)
+        critic_in = state_dim if critic_columns is None else len(critic_columns)
+        self.critic = Critic(critic_in, num_agents, config.critic_hidden)
         self.value_norm = ValueNorm()
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, eps=1e-5)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.learning_rate, eps=1e-5)
@@ -156,7 +207,18 @@ class MappoGroup(nn.Module):
     @torch.no_grad()
     def values(self, state: torch.Tensor) -> torch.Tensor:
         """Normalised values (..., n_agents) of global states (..., state_dim)."""
+        return self._value(state)
+
+    def _value(self, state: torch.Tensor) -> torch.Tensor:
+        if self._critic_columns is not None:
+            state = state.index_select(-1, self._critic_columns)
         return self.critic(state)
+
+    def _part_logps(self, dist: torch.distributions.Distribution, actions: torch.Tensor) -> torch.Tensor:
+        """(N, 2): the log-probabilities of the components before split_at and of those from it on."""
+        per_component = dist.base_dist.log_prob(self.actor.prepare(actions))
+        before, after = per_component[..., : self.split_at], per_component[..., self.split_at :]
+        return torch.stack((before.sum(-1), after.sum(-1)), -1)
 
     def update(self, batch: GroupBatch, generator: torch.Generator | None = None) -> UpdateStats:
         """PPO epochs over the batch in random minibatches; returns the means over all of them.
@@ -166,30 +228,50 @@ class MappoGroup(nn.Module):
         cfg = self.config
         n = batch.obs.shape[0]
         s = batch.state.shape[0]
-        adv = batch.advantages
-        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        if (batch.advantages_split is None) != (self.split_at is None):
+            raise ValueError("a group with split_at needs GroupBatch.advantages_split, and only such a group")
+        adv = _normalized(batch.advantages)
+        split: tuple[torch.Tensor, torch.Tensor] | None = None
+        if batch.advantages_split is not None:
+            # Each part's own ratio against the rollout's policy, which the actor still is before the first step.
+            with torch.no_grad():
+                old_parts = self._part_logps(self.actor(batch.obs), batch.actions)
+            split = (_normalized(batch.advantages_split), old_parts)
         sums = dict.fromkeys(UpdateStats.__dataclass_fields__, 0.0)
         count = 0
         for _ in range(cfg.epochs):
             actor_order = torch.randperm(n, generator=generator).chunk(cfg.minibatches)
             critic_order = torch.randperm(s, generator=generator).chunk(cfg.minibatches)
             for actor_idx, critic_idx in zip(actor_order, critic_order, strict=True):
-                stats = self._minibatch_step(batch, adv, actor_idx, critic_idx)
+                stats = self._minibatch_step(batch, adv, actor_idx, critic_idx, split)
                 for key, value in stats.items():
                     sums[key] += value
                 count += 1
         return UpdateStats(**{key: value / count for key, value in sums.items()})
 
     def _minibatch_step(
-        self, batch: GroupBatch, adv: torch.Tensor, idx: torch.Tensor, state_idx: torch.Tensor
+        self,
+        batch: GroupBatch,
+        adv: torch.Tensor,
+        idx: torch.Tensor,
+        state_idx: torch.Tensor,
+        split: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> dict[str, float]:
         cfg = self.config
         dist = self.actor(batch.obs[idx])
         logp = dist.log_prob(self.actor.prepare(batch.actions[idx]))
         log_ratio = logp - batch.logp[idx]
         ratio = log_ratio.exp()
-        a = adv[idx]
-        surrogate = torch.min(ratio * a, ratio.clamp(1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio) * a)
+        if split is None:
+            surrogate = _clipped_surrogate(ratio, adv[idx], cfg.clip_ratio)
+        else:
+            # The policy factorises over its components, so each part's gradient is its own log-probability's
+            # times its own advantage: two PPO terms, each with its ratio and its clipping.
+            adv_split, old_parts = split
+            part_ratio = (self._part_logps(dist, batch.actions[idx]) - old_parts[idx]).exp()
+            surrogate = _clipped_surrogate(part_ratio[:, 0], adv[idx], cfg.clip_ratio) + _clipped_surrogate(
+                part_ratio[:, 1], adv_split[idx], cfg.clip_ratio
+            )
         entropy = dist.entropy().mean()
         policy_loss = -surrogate.mean() - cfg.entropy_coef * entropy
 
@@ -202,7 +284,7 @@ class MappoGroup(nn.Module):
         self.value_norm.update(returns)
         target = self.value_norm.normalize(returns)
         old = batch.values_norm[state_idx]
-        new = self.critic(batch.state[state_idx])
+        new = self._value(batch.state[state_idx])
         clipped = old + (new - old).clamp(-cfg.value_clip, cfg.value_clip)
         value_loss = torch.max(_huber(target - new, cfg.huber_delta), _huber(target - clipped, cfg.huber_delta)).mean()
 

@@ -47,7 +47,7 @@ from rl.config import Algo, Device, TrainConfig
 from rl.gae import gae
 from rl.learner import IterationStats, Learner
 from rl.maddpg import MaddpgGroup, MaddpgLearner, build_maddpg_groups
-from rl.mappo import GroupBatch, MappoGroup, UpdateStats
+from rl.mappo import AdvantageKind, CriticState, GroupBatch, MappoGroup, UpdateStats
 from rl.networks import AutoregressiveUeActor, HybridUeActor, UeActorKind
 from rl.policy_action import DEFAULT_ACTION, PolicyAction
 from rl.rollout import GroupTrace, PolicyController, collect_rollout
@@ -133,17 +133,46 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
             cfg.gaussian_init_std,
             with_rho=config.env.partition is not PartitionRule.CONVEX,
         )
+    columns = layout.persistent_state_columns() if cfg.critic_state is CriticState.PERSISTENT else None
     ue = MappoGroup(
-        layout.ue_obs_dim, ue_action_dim, layout.state_dim, layout.num_ues, cfg.ue_hidden, dist, cfg, ue_actor
+        layout.ue_obs_dim,
+        ue_action_dim,
+        layout.state_dim,
+        layout.num_ues,
+        cfg.ue_hidden,
+        dist,
+        cfg,
+        ue_actor,
+        critic_columns=columns,
     )
+    # The UAV's CPU components get an advantage of their own only where it differs from the acceleration's.
+    split_at = None if cfg.uav_cpu_advantage is AdvantageKind.GAE else Layout.UAV_CPU_FROM
     uav = MappoGroup(
-        layout.uav_obs_dim, layout.uav_action_dim, layout.state_dim, layout.num_uavs, cfg.uav_hidden, dist, cfg
+        layout.uav_obs_dim,
+        layout.uav_action_dim,
+        layout.state_dim,
+        layout.num_uavs,
+        cfg.uav_hidden,
+        dist,
+        cfg,
+        critic_columns=columns,
+        split_at=split_at,
     )
     return ue, uav
 
 
-def group_batch(group: MappoGroup, trace: GroupTrace, gamma: float, lam: float) -> GroupBatch:
-    """A trace (T, B, n, ...) -> GAE -> the flat batch of the PPO update."""
+def group_batch(
+    group: MappoGroup,
+    trace: GroupTrace,
+    gamma: float,
+    lam: float,
+    advantage: AdvantageKind = AdvantageKind.GAE,
+    split_advantage: AdvantageKind | None = None,
+) -> GroupBatch:
+    """A trace (T, B, n, ...) -> advantages -> the flat batch of the PPO update. advantage: that of the whole
+    action, or with split_advantage given, of the components before the group's split_at; split_advantage:
+    that of the components from split_at on (rl.mappo.AdvantageKind). The critic's targets are GAE's returns
+    either way."""
     obs = trace.stacked("obs")  # (T, B, n, d)
     state = trace.stacked("state")  # (T, B, s)
     values_norm = trace.stacked("values_norm")  # (T, B, n)
@@ -152,15 +181,26 @@ def group_batch(group: MappoGroup, trace: GroupTrace, gamma: float, lam: float) 
     advantages, returns = gae(rewards, values, gamma, lam)
     samples = obs.shape[0] * obs.shape[1] * obs.shape[2]
     states = obs.shape[0] * obs.shape[1]
+
+    def credited(kind: AdvantageKind) -> torch.Tensor:
+        return (advantages if kind is AdvantageKind.GAE else immediate_advantages(rewards)).reshape(samples)
+
     return GroupBatch(
         obs=obs.reshape(samples, -1),
         actions=trace.stacked("actions").reshape(samples, -1),
         logp=trace.stacked("logp").reshape(samples),
-        advantages=advantages.reshape(samples),
+        advantages=credited(advantage),
         state=state.reshape(states, -1),
         values_norm=values_norm.reshape(states, -1),
         returns=returns.reshape(states, -1),
+        advantages_split=None if split_advantage is None else credited(split_advantage),
     )
+
+
+def immediate_advantages(rewards: torch.Tensor) -> torch.Tensor:
+    """(T, B, n) rewards -> each slot's reward less the mean reward of the same agent over the batch (its slots
+    and worlds): AdvantageKind.IMMEDIATE."""
+    return rewards - rewards.mean(dim=(0, 1), keepdim=True)
 
 
 class MappoLearner:
@@ -178,11 +218,13 @@ class MappoLearner:
         losses: dict[str, float] = {}
         torch.set_num_threads(cfg.update_threads)
         try:
-            for name, group, trace, lam in (
-                ("ue", self.ue, rollout.ue, cfg.mappo.ue_lambda),
-                ("uav", self.uav, rollout.uav, cfg.mappo.gae_lambda),
+            m = cfg.mappo
+            uav_split = None if self.uav.split_at is None else m.uav_cpu_advantage
+            for name, group, trace, lam, advantage, split in (
+                ("ue", self.ue, rollout.ue, m.ue_lambda, m.ue_advantage, None),
+                ("uav", self.uav, rollout.uav, m.gae_lambda, AdvantageKind.GAE, uav_split),
             ):
-                batch = group_batch(group, trace, cfg.mappo.gamma, lam)
+                batch = group_batch(group, trace, m.gamma, lam, advantage, split)
                 stats = group.update(batch)
                 losses.update({f"{name}_{k}": v for k, v in stats.__dict__.items()})
         finally:
