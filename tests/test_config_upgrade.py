@@ -11,7 +11,7 @@ import pytest
 
 from mec import inspect
 from mec.config_upgrade import upgrade_train_document
-from rl.config import TrainConfig
+from rl.config import TrainConfig, config_differences
 
 OLD = Path(__file__).parent / "data" / "config_bec1b9f.json"
 
@@ -20,10 +20,15 @@ def _old() -> dict:
     return json.loads(OLD.read_text())
 
 
-def test_an_old_default_config_is_todays_default(tmp_path: Path) -> None:
-    assert TrainConfig.from_file(OLD) == TrainConfig()
-    assert TrainConfig.from_json(OLD.read_text()) == TrainConfig()
-    # --config in every CLI reads it too (mec.cli.load_config).
+#: The defaults changed since bec1b9f that its file writes out, as config_differences names them; a file keeps
+#: what it says (nothing a user gave is changed), so these are the only differences from today's default.
+CHANGED_DEFAULTS = ["env.fleet.fence.margin_m: 10.0 != 20.0"]
+
+
+def test_an_old_default_config_is_todays_default_but_for_the_changed_defaults(tmp_path: Path) -> None:
+    assert config_differences(TrainConfig.from_file(OLD), TrainConfig()) == CHANGED_DEFAULTS
+    assert config_differences(TrainConfig.from_json(OLD.read_text()), TrainConfig()) == CHANGED_DEFAULTS
+    # --config in every CLI reads it too (mec.cli.load_config); the fence is no system parameter.
     args = inspect.build_parser().parse_args(["--config", str(OLD)])
     assert inspect.params_from_args(args) == TrainConfig().env.params
 
