@@ -17,8 +17,12 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
            pymavlink (the old path, FleetConfig.codec); flight.ruckig{,.workers2}.kernel_numpy.uav_slots_per_s
            the same with the vehicles stepped by numpy (the old path, FleetConfig.vehicle_kernel), and
            flight.physics.{numba,numpy}_ms_per_slot the vehicles' slot alone by each; flight.compile_s what
-           the first run on a fresh machine spends compiling (flight.compile.{vehicle,planner,codec}_s), measured in
-           a fresh interpreter with an empty numba cache
+           the first run on a fresh machine spends compiling (flight.compile.{vehicle,planner,codec,guard}_s),
+           measured in a fresh interpreter with an empty numba cache; the separation guard:
+           flight.{ideal,ruckig}.guard_none.uav_slots_per_s without it (SeparationMode.NONE),
+           flight.{ideal,ruckig}.guard_numpy.uav_slots_per_s with its numpy reference (the old path,
+           SeparationParams.kernel), flight.{ideal,ruckig}.guard.{numba,numpy}_ms_per_slot the guard alone on
+           the bench's slots (their inputs recorded from the chain's ground side), flight.ruckig.share.guard
   tracking how well the RUCKIG chain flies (accuracy, not speed): flight.ruckig.tracking_{p95,max}_m, the
            horizontal distance of the flown position from its reference at every physics step, and
            flight.ruckig.altitude_error_max_m, flight.ruckig.estimate_error_{rms,p95}_m (the filter's
@@ -45,11 +49,16 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mec.cli import add_progress_arguments, parse_positive_number, run_cli
 from mec.progress import Progress
+
+if TYPE_CHECKING:  # the sections import what they measure when they run
+    from uavflight.fleet.config import FlightMode
+    from uavflight.guidance.separation import SeparationKernel
 
 SECTIONS = ("mavlink", "flight", "tracking", "model", "env", "train")
 PROG = "python -m rl.bench"
@@ -243,16 +252,19 @@ from uavflight.mavlink import fastcodec
 from uavflight.vehicle import kernel
 from uavflight.ground import downlink
 from uavflight.vehicle import uplink
-from uavflight.guidance import profile_kernel
+from uavflight.guidance import profile_kernel, separation_kernel
 codec = fastcodec.warm_up() + uplink.warm_up() + downlink.warm_up()
-print(json.dumps({"vehicle": kernel.warm_up(), "planner": profile_kernel.warm_up(), "codec": codec}))
+planner = profile_kernel.warm_up()  # before the guard's, whose RUCKIG predictions plan with it
+parts = {"vehicle": kernel.warm_up(), "planner": planner, "codec": codec, "guard": separation_kernel.warm_up()}
+print(json.dumps(parts))
 """
 
 
 def bench_compile() -> dict[str, float]:
     """flight.compile_s: what the first run on a fresh machine spends compiling (numba, once: later runs load
     the cache), timed in a fresh interpreter whose numba cache is an empty folder of its own (NUMBA_CACHE_DIR),
-    so that the user's cache is neither read nor touched; flight.compile.{vehicle,planner,codec}_s its parts."""
+    so that the user's cache is neither read nor touched; flight.compile.{vehicle,planner,codec,guard}_s its
+    parts."""
     with tempfile.TemporaryDirectory(prefix="uavmec-numba-") as cache:
         env = os.environ | {"NUMBA_CACHE_DIR": cache}
         done = subprocess.run(
@@ -272,6 +284,7 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
     from uavflight.ground.estimator import PositionEstimator
     from uavflight.guidance.limits import KinematicLimits
     from uavflight.guidance.planner import JerkLimitedPlanner
+    from uavflight.guidance.separation import SeparationKernel, SeparationMode, SeparationParams
     from uavflight.mavlink.codec import MavlinkCodec
     from uavflight.vehicle.battery import BatteryParams
     from uavflight.vehicle.dynamics import FlightRecord, MultirotorBatch
@@ -285,9 +298,15 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
     frames_per_slot = 0.0
     numpy_kernel = {"vehicle_kernel": VehicleKernel.NUMPY}  # the vehicles as numpy steps them (the old path)
     pymavlink = {"codec": MavlinkCodec.PYMAVLINK}  # every frame through pymavlink's Python codec (the old path)
+    guard_numpy = {"separation": SeparationParams(kernel=SeparationKernel.NUMPY)}  # the guard's old path
+    guard_none = {"separation": SeparationParams(mode=SeparationMode.NONE)}
     for label, mode, workers, extra in (
         ("ideal", FlightMode.IDEAL, 1, {}),
+        ("ideal.guard_numpy", FlightMode.IDEAL, 1, guard_numpy),
+        ("ideal.guard_none", FlightMode.IDEAL, 1, guard_none),
         ("ruckig", FlightMode.RUCKIG, 1, {}),
+        ("ruckig.guard_numpy", FlightMode.RUCKIG, 1, guard_numpy),
+        ("ruckig.guard_none", FlightMode.RUCKIG, 1, guard_none),
         ("ruckig.kernel_numpy", FlightMode.RUCKIG, 1, numpy_kernel),
         ("ruckig.codec_pymavlink", FlightMode.RUCKIG, 1, pymavlink),
         ("ruckig.workers2", FlightMode.RUCKIG, 2, {}),
@@ -354,12 +373,70 @@ def bench_flight(seconds: float, quick: bool) -> dict[str, float]:
 
     t_filter = 1.0 / _rate(filt, seconds)
     t_mavlink = n / _slot_mavlink_rate(MavlinkCodec.COMPILED.value, n, seconds)
-    for key, t in (("ruckig", t_ruckig), ("physics", t_physics), ("filter", t_filter), ("mavlink", t_mavlink)):
+    for flight_mode in FlightMode:
+        for kernel in SeparationKernel:
+            guard_ms = _guard_ms_per_slot(flight_mode, kernel, b, m, 30 if quick else 150, seconds)
+            out[f"flight.{flight_mode.value}.guard.{kernel.value}_ms_per_slot"] = guard_ms
+    t_guard = out["flight.ruckig.guard.numba_ms_per_slot"] / 1e3
+    parts = (
+        ("ruckig", t_ruckig), ("physics", t_physics), ("filter", t_filter), ("mavlink", t_mavlink), ("guard", t_guard)
+    )  # fmt: skip
+    for key, t in parts:
         out[f"flight.ruckig.share.{key}"] = t / per_slot
-    out["flight.ruckig.share.glue"] = 1.0 - sum(
-        out[f"flight.ruckig.share.{k}"] for k in ("ruckig", "physics", "filter", "mavlink")
-    )
+    out["flight.ruckig.share.glue"] = 1.0 - sum(out[f"flight.ruckig.share.{key}"] for key, _ in parts)
     return out
+
+
+def _guard_ms_per_slot(mode: FlightMode, kernel: SeparationKernel, b: int, m: int, slots: int, seconds: float) -> float:
+    """The separation guard alone, ms a slot, on the inputs of an episode of the bench's fleet (B x M UAVs from
+    uniform starts, random commands) as the fleet hands them over, recorded first: the paper's kinematics' states
+    (IDEAL); the reference states of the chain's ground side, its fence and planner (RUCKIG)."""
+    from uavflight.fleet.config import FleetConfig, FlightMode
+    from uavflight.guidance.fence import FenceMode, fence_command
+    from uavflight.guidance.limits import KinematicLimits
+    from uavflight.guidance.planner import JerkLimitedPlanner
+    from uavflight.guidance.separation import (
+        IdealMotion,
+        MotionModel,
+        ReferenceMotion,
+        SeparationGuard,
+        SeparationParams,
+    )
+
+    limits, cfg = KinematicLimits(), FleetConfig()
+    motion: MotionModel = (
+        IdealMotion(limits, 1.0, cfg.fence)
+        if mode is FlightMode.IDEAL
+        else ReferenceMotion(limits, 1.0, cfg.setpoint_rate_hz, cfg.fence)
+    )
+    recorder, timed = (SeparationGuard(b, m, SeparationParams(kernel=kernel), limits, 1.0, motion) for _ in range(2))
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(100, 900, (b * m, 2))
+    vel, acc = np.zeros_like(pos), np.zeros_like(pos)
+    planner = JerkLimitedPlanner(b * m, limits, 1.0, cfg.setpoint_rate_hz)
+    planner.reset(pos)
+    inputs = []
+    for _ in range(slots):
+        commands = _random_commands(rng, b, m, limits.accel_max_mps2).reshape(-1, 2)
+        if mode is FlightMode.RUCKIG:
+            pos, vel, acc = planner.state
+        inputs.append((pos, vel, acc, commands))
+        flown, _ = recorder.deconflict(pos, vel, acc, commands)
+        if mode is FlightMode.IDEAL:
+            _, (pos, vel, acc) = motion.first_slot((pos, vel, acc), flown)
+            continue
+        if cfg.fence.mode is FenceMode.REGION:
+            flown, _ = fence_command(pos, vel, acc, flown, 1.0, limits.region_size_m, limits.accel_max_mps2,
+                                     limits.jerk_max_mps3, cfg.fence)  # fmt: skip
+        planner.plan_slot(flown)
+    spent, done = 0.0, 0
+    while spent < seconds:
+        start = time.perf_counter()
+        for state_and_commands in inputs:
+            timed.deconflict(*state_and_commands)
+        spent += time.perf_counter() - start
+        done += len(inputs)
+    return 1e3 * spent / done
 
 
 def bench_tracking(quick: bool) -> dict[str, float]:

@@ -188,3 +188,28 @@ def test_the_planner_plans_what_the_numpy_planner_plans(style: str) -> None:
         shrunk += int((b.shrink_scale < 1.0).sum())
     if style != "slow":
         assert shrunk > 10  # the shrink was exercised
+
+
+def test_the_two_fused_calls_compute_what_the_separate_ones_compute_bit_for_bit() -> None:
+    """_plan_commands (the goal with the box frames in one kernel call; the profiles, their evaluation and the
+    acceptance in another) against the goal in numpy, _plan and _acceptable, which the shrink still calls."""
+    rng = np.random.default_rng(8)
+    planner = P.JerkLimitedPlanner(1, LIMITS)
+    refused = 0
+    for m in (1, 7, 40, 3 * P._RUCKIG_BATCH_UAVS + 1):
+        vel, acc, _ = _states(rng, m)
+        cmd = _random_commands(rng, 1, m, LIMITS.accel_max_mps2)[0]
+        plans, ok = planner._plan_commands(vel, acc, cmd)
+        goal = vel + cmd * planner.slot_s
+        speed = np.linalg.norm(goal, axis=1)
+        v_max = LIMITS.speed_max_mps
+        goal *= np.where(speed > v_max, v_max / np.where(speed > 0.0, speed, 1.0), 1.0)[:, None]
+        separate = planner._plan(np.arange(m), vel, acc, goal)
+        np.testing.assert_array_equal(plans.target, goal)
+        np.testing.assert_array_equal(plans.turn, separate.turn)
+        np.testing.assert_array_equal(plans.profiles.coef, separate.profiles.coef)
+        for name in ("pos", "vel", "acc"):
+            np.testing.assert_array_equal(getattr(plans, name), getattr(separate, name), err_msg=name)
+        np.testing.assert_array_equal(ok, planner._acceptable(separate))
+        refused += int((~ok).sum())
+    assert refused > 0  # plans the shrink replans among them

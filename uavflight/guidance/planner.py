@@ -648,19 +648,7 @@ class JerkLimitedPlanner:
                 f"accel_cmd_xy_mps2: UAV {m} commands {cmd[m].tolist()} m/s^2, norm {norm[m]:.9g} "
                 f"> a_max = {self.limits.accel_max_mps2}"
             )
-        v_max = self.limits.speed_max_mps
-        goal = vel + cmd * self.slot_s
-        speed = np.linalg.norm(goal, axis=1)
-        goal *= np.where(speed > v_max, v_max / np.where(speed > 0.0, speed, 1.0), 1.0)[:, None]
-
-        plans = self._plan(np.arange(self.num_uavs), vel, acc, goal)
-        scale = np.ones(self.num_uavs)
-        failed = np.flatnonzero(~self._acceptable(plans))
-        if failed.size:
-            scale[failed] = self._shrink(plans, failed, vel[failed], acc[failed], goal[failed])
-
-        p, v, a = _unturn(plans.turn, np.stack((plans.pos, plans.vel, plans.acc), axis=1))
-        p = p + pos[:, None, :]
+        plans, scale, p, v, a = self._planned(pos, vel, acc, cmd)
         self._pos, self._vel, self._acc = p[:, -1].copy(), v[:, -1].copy(), a[:, -1].copy()
         return SlotReference(
             slot_s=self.slot_s,
@@ -677,6 +665,52 @@ class JerkLimitedPlanner:
             _turn=plans.turn,
             _profiles=plans.profiles,
         )
+
+    def plan_states(
+        self, pos_xy_m: NDArray, vel_xy_mps: NDArray, accel_xy_mps2: NDArray, accel_cmd_xy_mps2: NDArray
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """One slot planned from each of m given states under its command, each (m, 2): the reference at the
+        setpoint instants and at slot_s (m, S+1, 2), and its velocity and acceleration at slot_s (m, 2) each.
+
+        What reset(pos, vel, acc) then plan_slot(cmd) compute, number for number, for any m, and the errors they
+        raise for values they refuse; without their copies and without a SlotReference: for a caller that plans
+        many small batches (the separation guard's predictions). The planner's state is left at the states given,
+        as reset leaves it.
+        """
+        ok = self._admissible(vel_xy_mps, accel_xy_mps2)
+        within = np.linalg.norm(accel_cmd_xy_mps2, axis=1) <= self.limits.accel_max_mps2 * (1.0 + COMMAND_REL_TOL)
+        if not (ok.all() and within.all() and np.isfinite(pos_xy_m).all()):
+            # reset's and plan_slot's own checks say what is wrong.
+            checked = JerkLimitedPlanner(len(pos_xy_m), self.limits, self.slot_s, self.setpoint_rate_hz)
+            checked.reset(pos_xy_m, vel_xy_mps, accel_xy_mps2)
+            checked.plan_slot(accel_cmd_xy_mps2)
+        self._pos, self._vel, self._acc = pos_xy_m, vel_xy_mps, accel_xy_mps2
+        _, _, p, v, a = self._planned(pos_xy_m, vel_xy_mps, accel_xy_mps2, accel_cmd_xy_mps2)
+        return p, v[:, -1], a[:, -1]
+
+    def _planned(
+        self, pos: NDArray, vel: NDArray, acc: NDArray, cmd: NDArray
+    ) -> tuple[_Plans, NDArray, NDArray, NDArray, NDArray]:
+        """plan_slot's planning of m UAVs from (pos, vel, acc) under cmd, each (m, 2): the plans, their shrink
+        scales (m,) and the reference at the setpoint instants and slot_s (pos, vel, acc, each (m, S+1, 2))."""
+        m = len(vel)
+        if self._compiled:
+            plans, ok = self._plan_commands(vel, acc, cmd)
+            goal = plans.target
+        else:
+            v_max = self.limits.speed_max_mps
+            goal = vel + cmd * self.slot_s
+            speed = np.linalg.norm(goal, axis=1)
+            goal *= np.where(speed > v_max, v_max / np.where(speed > 0.0, speed, 1.0), 1.0)[:, None]
+            plans = self._plan(np.arange(m), vel, acc, goal)
+            ok = self._acceptable(plans)
+        scale = np.ones(m)
+        failed = np.flatnonzero(~ok)
+        if failed.size:
+            scale[failed] = self._shrink(plans, failed, vel[failed], acc[failed], goal[failed])
+
+        p, v, a = _unturn(plans.turn, np.stack((plans.pos, plans.vel, plans.acc), axis=1))
+        return plans, scale, p + pos[:, None, :], v, a
 
     def _shrink(self, plans: _Plans, rows: NDArray, vel: NDArray, acc: NDArray, goal: NDArray) -> NDArray:
         """Plan the UAVs at rows to v_s + s (goal - v_s) with the largest s on the grid k / _SHRINK_STEPS
@@ -765,6 +799,33 @@ class JerkLimitedPlanner:
         states = np.empty((3, m, self._eval_times_s.size, 2))
         profile_kernel.evaluate(coef, self._eval_times_s, states)
         return _Plans(turn, target.copy(), JerkProfiles(coef), states[0], states[1], states[2])
+
+    def _plan_commands(self, vel: NDArray, acc: NDArray, cmd: NDArray) -> tuple[_Plans, NDArray[np.bool_]]:
+        """Compiled: the plans of m UAVs under their commands (m, 2) and whether each is acceptable, as the
+        goal, _plan and _acceptable compute them, the array work in two kernel calls around ruckig's."""
+        m, lim = len(vel), self.limits
+        vel, acc, cmd = (np.ascontiguousarray(x, dtype=np.float64) for x in (vel, acc, cmd))
+        goal, turn_xy, a_lim, j_lim = np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2))
+        box = np.empty((m, 3, 2))
+        profile_kernel.plan_inputs(
+            vel, acc, cmd, self.slot_s, lim.accel_max_mps2, lim.speed_max_mps, lim.jerk_max_mps3, _BETA_MIN_RAD,
+            goal, turn_xy, box, a_lim, j_lim,
+        )  # fmt: skip
+        rows = np.arange(m)
+        out = np.empty((m, 2, _ROW))
+        for lo in range(0, m, _RUCKIG_BATCH_UAVS):
+            part = slice(lo, lo + _RUCKIG_BATCH_UAVS)
+            out[part] = self._solve(rows[part], box[part], a_lim[part], j_lim[part], vel[part], acc[part], goal[part])
+        coef = np.empty((m, 2, _PIECES, 5))
+        states = np.empty((3, m, self._eval_times_s.size, 2))
+        ok = np.empty(m, dtype=np.bool_)
+        profile_kernel.plan_outputs(
+            out, box, self._eval_times_s, lim.accel_max_mps2 * (1.0 + ADMISSIBLE_REL_TOL),
+            lim.speed_max_mps * (1.0 + ADMISSIBLE_REL_TOL), lim.jerk_max_mps3,
+            self._speed_lim_mps * self._speed_lim_mps, _UNITY_XY, coef, states, ok,
+        )  # fmt: skip
+        # goal is the plans' own target: the shrink overwrites the rows it replans, after reading them.
+        return _Plans(_as_complex(turn_xy), goal, JerkProfiles(coef), states[0], states[1], states[2]), ok
 
     def _solve(
         self, rows: NDArray, box: NDArray, a_lim: NDArray, j_lim: NDArray, vel: NDArray, acc: NDArray, target: NDArray

@@ -12,7 +12,10 @@ written out per plan, axis and piece, in the same order:
 * ``admissible`` and ``speed_within`` are planner.admissible_mask and JerkProfiles.speed_within. Both decide
   (a plan accepted, a shrink chosen), so a last-bit difference could only change a decision for a plan
   whose speed lies within rounding of v_max (1e-15 relative, far inside the 1e-12 slack the planner
-  allows); the tests find none in thousands of random plans.
+  allows); the tests find none in thousands of random plans;
+* ``plan_inputs`` and ``plan_outputs`` are the planner's goal with ``box_frames``, and ``from_rows``,
+  ``evaluate`` and the two checks, one call each around ruckig's (JerkLimitedPlanner._plan_commands): the
+  functions above on the same numbers, so their results are those of the separate calls bit for bit.
 
 Why: a slot's planning is a hundred small numpy operations per call whatever the number of UAVs (0.6 ms
 alone), and the separation guard plans every slot several times. Compiled once per machine and cached
@@ -317,6 +320,68 @@ def speed_within(coef: NDArray[np.float64], limit_sq: float, unity: NDArray[np.f
                     )
                     seen = max(seen, exact)
         out[i] = seen <= limit_sq
+
+
+@numba.njit(cache=True, nogil=True)
+def plan_inputs(
+    vel: NDArray[np.float64], acc0: NDArray[np.float64], cmd: NDArray[np.float64], slot_s: float, a_max: float,
+    v_max: float, j_max: float, beta_min: float, goal: NDArray[np.float64], turn: NDArray[np.float64],
+    box: NDArray[np.float64], a_lim: NDArray[np.float64], j_lim: NDArray[np.float64],
+) -> None:  # fmt: skip
+    """JerkLimitedPlanner's goal, v + a_cmd slot_s with its speed clipped to v_max (as numpy computes it: the
+    norm without rescaling, a factor of 1 where not clipped), into goal (m, 2), and box_frames of it."""
+    for i in range(vel.shape[0]):
+        gx, gy = vel[i, 0] + cmd[i, 0] * slot_s, vel[i, 1] + cmd[i, 1] * slot_s
+        speed = _norm(gx, gy)
+        factor = v_max / (speed if speed > 0.0 else 1.0) if speed > v_max else 1.0
+        goal[i, 0], goal[i, 1] = gx * factor, gy * factor
+    box_frames(vel, acc0, goal, a_max, v_max, j_max, beta_min, turn, box, a_lim, j_lim)
+
+
+@numba.njit(cache=True, nogil=True)
+def plan_outputs(
+    rows: NDArray[np.float64], box: NDArray[np.float64], times: NDArray[np.float64], a_lim: float, v_lim: float,
+    j_max: float, limit_sq: float, unity: NDArray[np.float64], coef: NDArray[np.float64],
+    states: NDArray[np.float64], ok: NDArray,
+) -> None:  # fmt: skip
+    """from_rows (from the box frame's origin), evaluate at times (the setpoint instants and slot_s, last) and
+    JerkLimitedPlanner._acceptable in one call: coef, states (3, m, T, D) and ok (m,) as those write them."""
+    # Contiguous copies by loops: the kernels called keep the one signature the planner calls them with, and
+    # numba's generic slice assignment (seconds to compile) is not needed.
+    m, last = rows.shape[0], times.size - 1
+    start_vel, start_acc, end_vel, end_acc = np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2)), np.empty((m, 2))
+    for i in range(m):
+        for a in range(2):
+            start_vel[i, a], start_acc[i, a] = box[i, 0, a], box[i, 1, a]
+    from_rows(rows, np.zeros((m, 2)), start_vel, start_acc, coef)
+    evaluate(coef, times, states)
+    for i in range(m):
+        for a in range(2):
+            end_vel[i, a], end_acc[i, a] = states[1, i, last, a], states[2, i, last, a]
+    admissible(end_vel, end_acc, a_lim, v_lim, j_max, ok)
+    count = 0
+    for i in range(m):
+        if ok[i]:
+            count += 1
+    if count == 0:
+        return
+    chosen = np.empty((count, coef.shape[1], coef.shape[2], coef.shape[3]))
+    k = 0
+    for i in range(m):
+        if not ok[i]:
+            continue
+        for a in range(coef.shape[1]):
+            for p in range(coef.shape[2]):
+                for c in range(coef.shape[3]):
+                    chosen[k, a, p, c] = coef[i, a, p, c]
+        k += 1
+    within = np.empty(count, dtype=np.bool_)
+    speed_within(chosen, limit_sq, unity, within)
+    k = 0
+    for i in range(m):
+        if ok[i]:
+            ok[i] = within[k]
+            k += 1
 
 
 def warm_up() -> float:

@@ -60,6 +60,11 @@ travels farther raises.
 
 Not covered: a pair that starts closer than d_min + margin is held at no less than its braking value (it
 may part, not close), so in RUCKIG mode its tracking error and fix noise are not covered by the margin.
+
+Two implementations take the same decisions (``SeparationParams.kernel``): this module's array code
+(``_Deconfliction``, ``predict_stops``), the reference, and by default the same algorithm with its bookkeeping
+compiled (``uavflight.guidance.separation_kernel``): an IDEAL slot in one call, a RUCKIG slot as one call per
+predicted slot around ``JerkLimitedPlanner.plan_states``. tests/test_separation_kernel.py holds them together.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uavflight.checks import require_enum, require_int_at_least, require_nonnegative
+from uavflight.guidance import separation_kernel
 from uavflight.guidance.fence import FenceMode, FenceParams, fence_command, fence_ideal
 from uavflight.guidance.limits import KinematicLimits
 from uavflight.guidance.planner import JerkLimitedPlanner, stopping_velocity_mps
@@ -82,6 +88,13 @@ class SeparationMode(Enum):
 
     PAIRS = "pairs"
     NONE = "none"
+
+
+class SeparationKernel(Enum):
+    """Who computes the guard: the same decisions either way, at different speeds."""
+
+    NUMBA = "numba"  # uavflight.guidance.separation_kernel: the bookkeeping compiled, the IDEAL slot in one call
+    NUMPY = "numpy"  # this module's array code (_Deconfliction, predict_stops): the reference implementation
 
 
 @dataclass(frozen=True)
@@ -97,9 +110,13 @@ class SeparationParams:
     # Back-off levels between the command and braking: with 4 the guard keeps three quarters, half or a
     # quarter of what was commanded where that is enough; every level is predicted in the same batch.
     backoff_steps: int = 4
+    # The compiled guard takes the reference's decisions (tests/test_separation_kernel.py: the same commands
+    # over whole episodes of both flight modes); the numpy one stays for that test and rl.bench's before-and-after.
+    kernel: SeparationKernel = SeparationKernel.NUMBA
 
     def __post_init__(self) -> None:
         require_enum(self, "mode", SeparationMode)
+        require_enum(self, "kernel", SeparationKernel)
         require_nonnegative(self, ("margin_m",))
         require_int_at_least(self, "backoff_steps", 1)
 
@@ -377,22 +394,34 @@ def predict_stops(
         centre[idx] = end[0]
         radius[idx] = np.where(rested, 0.0, motion.tail_travel_bound_m(end))
     else:
-        raise RuntimeError(
-            f"separation guard: {int(moving.sum())} UAV(s) still moving after braking for {MAX_PREDICTED_SLOTS} "
-            "predicted slots; the separation cannot be guaranteed (a bug: braking stops any admissible state "
-            "within a few slots)"
-        )
+        raise _still_moving(int(moving.sum()))
     tracks = np.concatenate(blocks, axis=1)
     travel = _norm(tracks[..., :2] - start[:, None, :]).max(axis=1)
     over = np.flatnonzero(travel > bound0 * (1.0 + 1e-9) + 1e-9)
     if over.size:
         k = int(over[0])
-        raise RuntimeError(
-            f"separation guard: a predicted stop travels {travel[k]:.6g} m, beyond its bound {bound0[k]:.6g} m, "
-            f"from v = {state[1][k].tolist()} m/s, a = {state[2][k].tolist()} m/s^2; the pairs judged by that "
-            "bound are not guaranteed (a bug in the bound)"
-        )
+        raise _beyond_bound(float(travel[k]), float(bound0[k]), state[1][k].tolist(), state[2][k].tolist())
     return tracks
+
+
+def _still_moving(count: int) -> RuntimeError:
+    return RuntimeError(
+        f"separation guard: {count} UAV(s) still moving after braking for {MAX_PREDICTED_SLOTS} "
+        "predicted slots; the separation cannot be guaranteed (a bug: braking stops any admissible state "
+        "within a few slots)"
+    )
+
+
+def _beyond_bound(travel_m: float, bound_m: float, vel: list[float], accel: list[float]) -> RuntimeError:
+    return RuntimeError(
+        f"separation guard: a predicted stop travels {travel_m:.6g} m, beyond its bound {bound_m:.6g} m, "
+        f"from v = {vel} m/s, a = {accel} m/s^2; the pairs judged by that bound are not guaranteed (a bug in the "
+        "bound)"
+    )
+
+
+def _no_backoff() -> RuntimeError:
+    return RuntimeError("separation guard: no back-off passes a pair that falls short (a bug)")
 
 
 class SeparationGuard:
@@ -413,6 +442,27 @@ class SeparationGuard:
         base = (np.arange(num_worlds) * num_uavs)[:, None]
         self._i = (base + first).ravel()
         self._j = (base + second).ravel()
+        # The compiled guard knows the fleet's two motions; any other MotionModel runs the reference.
+        self._compiled: _CompiledIdeal | _CompiledReference | None = None
+        if params.kernel is SeparationKernel.NUMBA and self.active:
+            if type(motion) is IdealMotion:
+                self._compiled = _CompiledIdeal(self)
+            elif type(motion) is ReferenceMotion:
+                self._compiled = _CompiledReference(self, motion)
+
+    @property
+    def kernel_parameters(self) -> NDArray[np.float64]:
+        """separation_kernel's parameter vector for this guard (its motion an IdealMotion or ReferenceMotion)."""
+        lim, fence = self.limits, self.motion.fence  # type: ignore[attr-defined]
+        k, motion = separation_kernel, self.motion
+        # A slot's rows: one arc; or the reference at the setpoint instants and the slot's end (JerkLimitedPlanner's).
+        ideal = type(motion) is IdealMotion
+        rows = 1 if ideal else round(self.slot_s * motion.setpoint_rate_hz) + 1  # type: ignore[attr-defined]
+        return k.parameter_vector(
+            k.KIND_IDEAL if ideal else k.KIND_REFERENCE, rows, self.slot_s, lim.speed_max_mps, lim.accel_max_mps2,
+            lim.jerk_max_mps3, lim.region_size_m,
+            fence.mode is FenceMode.REGION, self.threshold_m, REST_REL_TOL, fence.brake_accel_frac, fence.margin_m,
+        )  # fmt: skip
 
     @property
     def active(self) -> bool:
@@ -434,6 +484,8 @@ class SeparationGuard:
         if not self.active:
             return commands, np.zeros(n, dtype=bool)
         state = tuple(np.asarray(x, dtype=np.float64) for x in (pos_xy_m, vel_xy_mps, accel_xy_mps2))
+        if self._compiled is not None:
+            return self._compiled.solve(state, commands)
         return _Deconfliction(self, state, commands).solve()
 
 
@@ -516,7 +568,7 @@ class _Deconfliction:
             before = self.level.copy()
             self._raise_levels(i[low[short]], j[low[short]], required[short])
             if np.array_equal(before, self.level):  # a short pair always has a back-off that passes
-                raise RuntimeError("separation guard: no back-off passes a pair that falls short (a bug)")
+                raise _no_backoff()
 
     def _raise_levels(self, i: NDArray, j: NDArray, required: NDArray) -> None:
         """Raise the levels of the pairs (i, j) that fall short: for each, of every combination of levels at
@@ -542,3 +594,152 @@ class _Deconfliction:
         rows = np.arange(i.size)
         np.maximum.at(self.level, i, ga[rows, choice])
         np.maximum.at(self.level, j, gb[rows, choice])
+
+
+# --- the compiled guard (SeparationKernel.NUMBA): the reference's algorithm, its bookkeeping in separation_kernel ---
+
+#: Stop slots a track has room for at first; the store grows when a prediction takes more (braking takes at
+#: most 7 at the default limits, MAX_PREDICTED_SLOTS at most).
+_FIRST_STOP_SLOTS = 8
+
+
+class _CompiledIdeal:
+    """SeparationGuard.deconflict with IdealMotion: the whole slot in one call (separation_kernel.deconflict_ideal)."""
+
+    def __init__(self, guard: SeparationGuard) -> None:
+        self.guard, self.cfg = guard, guard.kernel_parameters
+        n, steps = guard.num_worlds * guard.num_uavs, guard.params.backoff_steps
+        self.store = np.empty((steps + 1, n, 2 + _FIRST_STOP_SLOTS, 6))
+        self.length = np.zeros(guard.num_worlds, dtype=np.int64)
+        self.info = np.zeros(6)
+
+    def solve(self, state: State, commands: NDArray) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        k, g = separation_kernel, self.guard
+        commands = np.ascontiguousarray(commands)
+        n = commands.shape[0]
+        start = np.zeros((n, 6))  # the paper's acceleration is the slot's command: none in the state
+        start[:, 0:2], start[:, 2:4] = state[0], state[1]
+        applied, changed = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        while True:
+            code = k.deconflict_ideal(
+                start, commands, g.num_uavs, g.params.backoff_steps, MAX_PREDICTED_SLOTS, self.cfg, self.store,
+                self.length, applied, changed, self.info,
+            )  # fmt: skip
+            if code != k.NEED_ROWS:
+                break
+            shape = self.store.shape
+            self.store = np.empty((*shape[:2], 2 + 2 * (shape[2] - 2), shape[3]))
+        _raise_for(code, self.info)
+        return applied, changed
+
+
+class _CompiledReference:
+    """SeparationGuard.deconflict with ReferenceMotion: the reference's predictions, each predicted slot of
+    a batch planned by one JerkLimitedPlanner.plan_states call (the numbers and errors of ReferenceMotion's
+    planner reset and plan_slot, without their copies) and handed to one separation_kernel call that writes
+    the tracks, prunes and gathers the next slot's fenced braking commands."""
+
+    def __init__(self, guard: SeparationGuard, motion: ReferenceMotion) -> None:
+        self.guard, self.motion, self.cfg = guard, motion, guard.kernel_parameters
+        self.planner = JerkLimitedPlanner(1, motion.limits, motion.slot_s, motion.setpoint_rate_hz)
+        self.block = self.planner.setpoints_per_slot + 1  # a slot's points: the setpoint instants and its end
+        n, steps = guard.num_worlds * guard.num_uavs, guard.params.backoff_steps
+        self.store = np.empty((steps + 1, n, self._rows(_FIRST_STOP_SLOTS), 2))
+        self.length = np.zeros(guard.num_worlds, dtype=np.int64)
+
+    def _rows(self, stop_slots: int) -> int:
+        return self.block + 1 + stop_slots * self.block
+
+    def solve(self, state: State, commands: NDArray) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        k, g = separation_kernel, self.guard
+        pos, vel, acc = (np.ascontiguousarray(x) for x in state)
+        commands = np.ascontiguousarray(commands)
+        n, steps = commands.shape[0], g.params.backoff_steps
+        fenced = commands
+        if self.motion.fence.mode is FenceMode.REGION:
+            fenced = np.empty((n, 2))
+            k.fence_commands(pos, vel, acc, commands, self.cfg, fenced)
+        start = np.concatenate((pos, vel, acc), axis=1)
+        slot, end = self._plan(start, fenced)
+        self.store[0, :, : self.block] = slot
+        close = np.empty(g.num_worlds, dtype=np.bool_)
+        if not k.close_worlds(self.store, end, g.num_uavs, self.cfg, close):
+            return commands, np.zeros(n, dtype=np.bool_)
+        brake = np.empty((n, 2))
+        k.braking_commands(start[:, 2:4], self.cfg, brake)
+        level, levelled = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_)
+        self._predict(close, levelled, start, commands, brake, slot, end)
+        batch = np.empty(g.num_worlds, dtype=np.bool_)
+        while True:
+            turn = k.settle_step(self.store, self.length, level, levelled, close, g.num_uavs, steps, self.cfg, batch)
+            if turn == k.SETTLED:
+                break
+            if turn == k.NO_BACKOFF:
+                raise _no_backoff()
+            if turn == k.PREDICT:
+                self._predict(batch, levelled, start, commands, brake, slot, end)
+        applied, changed = np.empty((n, 2)), np.empty(n, dtype=np.bool_)
+        k.apply_levels(commands, brake, level, steps, applied, changed)
+        return applied, changed
+
+    def _predict(
+        self, batch: NDArray, levelled: NDArray, start: NDArray, commands: NDArray, brake: NDArray, slot: NDArray,
+        end: NDArray,
+    ) -> None:  # fmt: skip
+        """_Deconfliction._predict of the batch worlds: their tracks into the store, their lengths set."""
+        k, g, block = separation_kernel, self.guard, self.block
+        steps = g.params.backoff_steps
+        size = k.batch_size(batch, levelled, g.num_uavs, steps)
+        entry = np.empty((size, 4), dtype=np.int64)
+        todo, cmd = np.empty((size, 6)), np.empty((size, 2))
+        more = k.batch_entries(batch, levelled, g.num_uavs, steps, entry, start, commands, brake, self.cfg, todo, cmd)
+        slot_more, end_more = np.empty((0, block, 2)), np.empty((0, 6))
+        if more:
+            slot_more, end_more = self._plan(todo[:more], cmd[:more])
+        state, initial = np.empty((size, 6)), np.empty((size, 6))
+        bound0, radius, moving = np.empty(size), np.empty(size), np.empty(size, dtype=np.bool_)
+        count = k.stops_begin(
+            self.store, entry, slot, end, slot_more, end_more, self.cfg, state, initial, bound0, radius, moving, todo,
+            cmd,
+        )  # fmt: skip
+        counts = np.zeros(2, dtype=np.int64)
+        slots = 0
+        while count:
+            if self._rows(slots + 1) > self.store.shape[2]:
+                grown = np.empty((*self.store.shape[:2], self._rows(2 * slots), 2))
+                grown[:, :, : self.store.shape[2]] = self.store
+                self.store = grown
+            points, ends = self._plan(todo[:count], cmd[:count])
+            k.stops_step(
+                self.store, entry, state, radius, moving, points, ends, self._rows(slots), self.cfg, todo, cmd, counts
+            )  # fmt: skip
+            count = int(counts[1])
+            slots += 1
+            if slots == MAX_PREDICTED_SLOTS:
+                raise _still_moving(int(counts[0]))
+        rows = self._rows(slots)
+        self.length[batch] = rows
+        travel = np.zeros(1)
+        worst = k.stops_end(self.store, entry, initial, bound0, rows, self.cfg, travel)
+        if worst >= 0:
+            state0 = initial[worst]
+            raise _beyond_bound(float(travel[0]), float(bound0[worst]), state0[2:4].tolist(), state0[4:6].tolist())
+
+    def _plan(self, todo: NDArray, cmd: NDArray) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One slot planned from the states todo (K, 6) under the commands (K, 2): its points (K, S+1, 2) and the
+        states it ends in (K, 6)."""
+        points, end_vel, end_acc = self.planner.plan_states(todo[:, 0:2], todo[:, 2:4], todo[:, 4:6], cmd)
+        return points, np.concatenate((points[:, -1], end_vel, end_acc), axis=1)
+
+
+def _raise_for(code: int, info: NDArray) -> None:
+    """The reference's error for a separation_kernel code other than OK."""
+    k = separation_kernel
+    if code == k.STILL_MOVING:
+        raise _still_moving(int(info[0]))
+    if code == k.BEYOND_BOUND:
+        raise _beyond_bound(float(info[0]), float(info[1]), info[2:4].tolist(), info[4:6].tolist())
+    if code == k.NO_BACKOFF:
+        raise _no_backoff()
+    if code != k.OK:
+        raise RuntimeError(f"separation guard: the compiled guard answered {code} (a bug)")
