@@ -201,7 +201,8 @@ def _arc_min_exact(r0: NDArray, w: NDArray, c: NDArray, slot_s: float) -> NDArra
         q2, q1, q0 = a2[rows], a1[rows], a0[rows]
         quad = np.abs(q2) * d * d > 1e-12 * (np.abs(q1) * d + np.abs(q0))
         disc = q1 * q1 - 4.0 * q2 * q0
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # np.where evaluates both branches: a near-zero q2 where quad is False may overflow, and is not taken.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             sq = np.sqrt(np.where(disc >= 0.0, disc, np.nan))
             roots[rows, 0] = np.where(quad, (-q1 + sq) / (2.0 * q2), np.where(q1 != 0.0, -q0 / q1, np.nan))
             roots[rows, 1] = np.where(quad, (-q1 - sq) / (2.0 * q2), np.nan)
