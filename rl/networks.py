@@ -98,6 +98,14 @@ class Actor(nn.Module):
         return self.head.mode(dist)
 
 
+def _check_branch_actor(num_ues: int, num_uavs: int, obs_dim: int, gaussian_init_std: float) -> None:
+    """The per-UAV-branch actors' arguments: an observation that holds the layout the branches read."""
+    if obs_dim < num_ues + 2 * num_uavs + 2:
+        raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
+    if not gaussian_init_std > 0:
+        raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
+
+
 class AutoregressiveUeActor(nn.Module):
     """UE observation -> AssociationThenPartition: a branch per UAV, shared over the UAVs, scores it and
     holds the partition the UE would use with it.
@@ -124,10 +132,7 @@ class AutoregressiveUeActor(nn.Module):
         gaussian_init_std: float,
     ) -> None:
         super().__init__()
-        if obs_dim < num_ues + 2 * num_uavs + 2:
-            raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
-        if not gaussian_init_std > 0:
-            raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
+        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
         self.num_ues, self.num_uavs, self.distribution = num_ues, num_uavs, distribution
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
@@ -203,10 +208,7 @@ class HybridUeActor(nn.Module):
         with_rho: bool = True,
     ) -> None:
         super().__init__()
-        if obs_dim < num_ues + 2 * num_uavs + 2:
-            raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
-        if not gaussian_init_std > 0:
-            raise ValueError(f"gaussian_init_std = {gaussian_init_std!r}: must be > 0")
+        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
         self.num_ues, self.num_uavs, self.distribution, self.with_rho = num_ues, num_uavs, distribution, with_rho
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.

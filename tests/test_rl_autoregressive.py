@@ -6,26 +6,13 @@ import pytest
 import torch
 from scipy import stats
 from torch.distributions import Beta, Normal
+from ue_observations import OBS_DIM, K, M, observations
 
 from rl import train
 from rl.distributions import AssociationThenPartition, PolicyDistribution
 from rl.mappo import MappoConfig, MappoGroup
 from rl.networks import AutoregressiveUeActor, UeActorKind
 from rl.trainer import load_policy
-
-K, M, Z = 6, 3, 5
-OBS_DIM = K + 2 * M + 1 + Z + 2
-
-
-def observations(n, seed=0):
-    rng = np.random.default_rng(seed)
-    obs = np.zeros((n, OBS_DIM), dtype=np.float32)
-    obs[np.arange(n), rng.integers(0, K, n)] = 1.0
-    obs[:, K : K + 2 * M] = rng.uniform(0, 1, (n, 2 * M))
-    obs[:, K + 2 * M] = rng.uniform(0.7, 1.0, n)
-    obs[np.arange(n), K + 2 * M + 1 + rng.integers(0, Z, n)] = 1.0
-    obs[:, -2:] = rng.uniform(0, 1, (n, 2))
-    return torch.from_numpy(obs)
 
 
 def actor(kind):

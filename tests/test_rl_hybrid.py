@@ -10,6 +10,7 @@ import pytest
 import torch
 from scipy import stats
 from torch.distributions import Beta, Categorical, Normal
+from ue_observations import OBS_DIM, K, M, Z, observations
 
 from mec.action_codec import ActionCodec
 from mec.spaces import Layout
@@ -19,20 +20,7 @@ from rl.mappo import MappoConfig, MappoGroup
 from rl.networks import OFFSET_SCALE, HybridUeActor, UeActorKind, uav_branch_inputs
 from rl.trainer import load_policy
 
-K, M, Z = 6, 3, 5
-OBS_DIM = K + 2 * M + 1 + Z + 2
 EPS = 0.2  # rho_hat's margin (AgentParams.rho_hat_margin's default)
-
-
-def observations(n, seed=0):
-    rng = np.random.default_rng(seed)
-    obs = np.zeros((n, OBS_DIM), dtype=np.float32)
-    obs[np.arange(n), rng.integers(0, K, n)] = 1.0
-    obs[:, K : K + 2 * M] = rng.uniform(0, 1, (n, 2 * M))
-    obs[:, K + 2 * M] = rng.uniform(0.7, 1.0, n)
-    obs[np.arange(n), K + 2 * M + 1 + rng.integers(0, Z, n)] = 1.0
-    obs[:, -2:] = rng.uniform(0, 1, (n, 2))
-    return torch.from_numpy(obs)
 
 
 def actor(kind, with_rho=True, seed=0):
