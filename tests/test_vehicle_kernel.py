@@ -249,7 +249,8 @@ import json
 from uavflight.guidance import profile_kernel
 from uavflight.vehicle import kernel
 seconds = kernel.warm_up() + profile_kernel.warm_up()
-used = (kernel.advance_batch, kernel.take_setpoints, profile_kernel.speed_within, profile_kernel.box_frames)
+# the entry points the planner calls (the functions they call inside numba keep no cache statistics of their own)
+used = (kernel.advance_batch, kernel.take_setpoints, profile_kernel.plan_inputs, profile_kernel.plan_outputs)
 hits = sum(sum(f.stats.cache_hits.values()) for f in used)
 misses = sum(sum(f.stats.cache_misses.values()) for f in used)
 print(json.dumps({"seconds": seconds, "hits": hits, "misses": misses}))
