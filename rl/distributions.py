@@ -37,19 +37,43 @@ class PolicyDistribution(Enum):
     GAUSSIAN = "gaussian"
 
 
-class BetaHead(nn.Module):
-    """Linear layer -> (alpha, beta) = softplus + 1 per action dimension."""
+def check_raw_scale(raw_scale: float) -> None:
+    """A Beta head's raw_scale: a finite number > 0."""
+    if isinstance(raw_scale, bool) or not isinstance(raw_scale, int | float) or not 0 < raw_scale < math.inf:
+        raise ValueError(f"raw_scale = {raw_scale!r}: must be a finite number > 0")
 
-    def __init__(self, hidden_dim: int, action_dim: int) -> None:
+
+def beta_from_raw(
+    raw_alpha: torch.Tensor, raw_beta: torch.Tensor, raw_scale: float = 1.0, validate_args: bool | None = None
+) -> Beta:
+    """Beta(softplus(raw_scale * raw_alpha) + 1, softplus(raw_scale * raw_beta) + 1), elementwise.
+
+    raw_scale multiplies the network's outputs before the softplus. The heads start with gain 0.01 and zero
+    bias, so the initial policy is nearly the same for every scale (alpha = beta = 1 + ln 2, within a few
+    hundredths at a scale of 5); what the scale changes is how far one optimiser step moves the Beta: a unit of
+    raw output moves its mean by about 0.15 where it moves a Gaussian's by 1 (docs/results.md, "The advantages'
+    noise"), and under Adam, whose steps do not grow with the gradient, a scale s moves the Beta's parameters
+    about s times as far per step.
+    """
+    softplus = nn.functional.softplus
+    if raw_scale != 1.0:
+        raw_alpha, raw_beta = raw_scale * raw_alpha, raw_scale * raw_beta
+    return Beta(softplus(raw_alpha) + 1.0, softplus(raw_beta) + 1.0, validate_args=validate_args)
+
+
+class BetaHead(nn.Module):
+    """Linear layer -> (alpha, beta) = softplus(raw_scale * .) + 1 per action dimension (beta_from_raw)."""
+
+    def __init__(self, hidden_dim: int, action_dim: int, raw_scale: float = 1.0) -> None:
         super().__init__()
+        check_raw_scale(raw_scale)
         self.linear = nn.Linear(hidden_dim, 2 * action_dim)
         self.action_dim = action_dim
+        self.raw_scale = float(raw_scale)
 
     def forward(self, features: torch.Tensor) -> Distribution:
         raw = self.linear(features)
-        alpha = nn.functional.softplus(raw[..., : self.action_dim]) + 1.0
-        beta = nn.functional.softplus(raw[..., self.action_dim :]) + 1.0
-        return Independent(Beta(alpha, beta), 1)
+        return Independent(beta_from_raw(raw[..., : self.action_dim], raw[..., self.action_dim :], self.raw_scale), 1)
 
     @staticmethod
     def prepare(actions: torch.Tensor) -> torch.Tensor:

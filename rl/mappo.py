@@ -75,6 +75,9 @@ class MappoConfig:
     critic_state: CriticState = CriticState.FULL
     ue_advantage: AdvantageKind = AdvantageKind.GAE
     uav_cpu_advantage: AdvantageKind = AdvantageKind.GAE
+    # The Beta heads' raw_scale (rl.distributions.beta_from_raw): the same initial policy, s times the step a
+    # Beta takes per update; 1 is the plain softplus + 1 of the paper's form. Unused by Pure-MAPPO.
+    beta_raw_scale: float = 1.0
 
     @property
     def ue_lambda(self) -> float:
@@ -92,6 +95,7 @@ class MappoConfig:
                 "max_grad_norm",
                 "gaussian_init_std",
                 "reward_clip",
+                "beta_raw_scale",
             ),
         )
         require_enum(self, "ue_actor", UeActorKind)
@@ -181,7 +185,9 @@ class MappoGroup(nn.Module):
         self.config = config
         self.num_agents = num_agents
         if actor is None:
-            actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std)
+            actor = Actor(
+                obs_dim, action_dim, hidden, distribution, config.gaussian_init_std, beta_raw_scale=config.beta_raw_scale
+            )
         elif split_at is not None:
             raise ValueError("split_at needs the Actor's independent components, not a prebuilt actor")
         if split_at is not None and not 0 < split_at < action_dim:

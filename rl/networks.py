@@ -21,6 +21,8 @@ from rl.distributions import (
     CategoricalThenPartition,
     GaussianHead,
     PolicyDistribution,
+    beta_from_raw,
+    check_raw_scale,
 )
 
 #: Region-normalised UE-to-UAV offsets are ~0.1-0.7; scaled so the per-UAV branch's tanh layers see O(1).
@@ -73,12 +75,15 @@ class Actor(nn.Module):
         hidden: tuple[int, ...],
         distribution: PolicyDistribution,
         gaussian_init_std: float,
+        *,
+        beta_raw_scale: float = 1.0,
     ) -> None:
+        """beta_raw_scale: the Beta head's raw_scale (rl.distributions.beta_from_raw); unused by a Gaussian."""
         super().__init__()
         self.trunk = mlp(obs_dim, hidden)
         self.distribution = distribution
         if distribution is PolicyDistribution.BETA:
-            self.head: BetaHead | GaussianHead = BetaHead(hidden[-1], action_dim)
+            self.head: BetaHead | GaussianHead = BetaHead(hidden[-1], action_dim, beta_raw_scale)
         else:
             self.head = GaussianHead(hidden[-1], action_dim, gaussian_init_std)
         nn.init.orthogonal_(self.head.linear.weight, gain=0.01)
@@ -130,10 +135,14 @@ class AutoregressiveUeActor(nn.Module):
         hidden: tuple[int, ...],
         distribution: PolicyDistribution,
         gaussian_init_std: float,
+        *,
+        beta_raw_scale: float = 1.0,
     ) -> None:
         super().__init__()
         _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
+        check_raw_scale(beta_raw_scale)
         self.num_ues, self.num_uavs, self.distribution = num_ues, num_uavs, distribution
+        self.beta_raw_scale = float(beta_raw_scale)
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
         self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
@@ -157,10 +166,10 @@ class AutoregressiveUeActor(nn.Module):
         score = self.score_out(features) + self.score_by_index(embedding).unflatten(-1, (m, -1))
         rho = self.rho_out(features)  # (..., M, 1 or 2)
         if self.distribution is PolicyDistribution.BETA:
-            softplus = nn.functional.softplus
+            scale = self.beta_raw_scale
             return AssociationThenPartition(
-                Beta(softplus(score[..., 0]) + 1.0, softplus(score[..., 1]) + 1.0, validate_args=False),
-                Beta(softplus(rho[..., 0]) + 1.0, softplus(rho[..., 1]) + 1.0, validate_args=False),
+                beta_from_raw(score[..., 0], score[..., 1], scale, validate_args=False),
+                beta_from_raw(rho[..., 0], rho[..., 1], scale, validate_args=False),
             )
         std = self.log_std.exp()
         score_mean, rho_mean = score[..., 0], rho[..., 0]
@@ -206,10 +215,13 @@ class HybridUeActor(nn.Module):
         gaussian_init_std: float,
         *,
         with_rho: bool = True,
+        beta_raw_scale: float = 1.0,
     ) -> None:
         super().__init__()
         _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
+        check_raw_scale(beta_raw_scale)
         self.num_ues, self.num_uavs, self.distribution, self.with_rho = num_ues, num_uavs, distribution, with_rho
+        self.beta_raw_scale = float(beta_raw_scale)
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
         self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
@@ -239,8 +251,7 @@ class HybridUeActor(nn.Module):
             return CategoricalThenPartition(association)
         rho = self.rho_out(features)  # (..., M, 2 or 1)
         if self.distribution is PolicyDistribution.BETA:
-            softplus = nn.functional.softplus
-            x_dist: Beta | Normal = Beta(softplus(rho[..., 0]) + 1.0, softplus(rho[..., 1]) + 1.0, validate_args=False)
+            x_dist: Beta | Normal = beta_from_raw(rho[..., 0], rho[..., 1], self.beta_raw_scale, validate_args=False)
         else:
             x_dist = Normal(rho[..., 0], self.log_std.exp().expand_as(rho[..., 0]), validate_args=False)
         return CategoricalThenPartition(association, x_dist)

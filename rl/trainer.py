@@ -119,7 +119,13 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
                 f"(--algo {config.algo.value}) rho is not learned: use mappo.ue_actor = mlp or hybrid"
             )
         ue_actor = AutoregressiveUeActor(
-            layout.num_ues, layout.num_uavs, layout.ue_obs_dim, cfg.ue_hidden, dist, cfg.gaussian_init_std
+            layout.num_ues,
+            layout.num_uavs,
+            layout.ue_obs_dim,
+            cfg.ue_hidden,
+            dist,
+            cfg.gaussian_init_std,
+            beta_raw_scale=cfg.beta_raw_scale,
         )
     elif cfg.ue_actor is UeActorKind.HYBRID:
         # The hybrid actor's association is a Categorical of its own, so with the convex partition it is that
@@ -132,6 +138,7 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
             dist,
             cfg.gaussian_init_std,
             with_rho=config.env.partition is not PartitionRule.CONVEX,
+            beta_raw_scale=cfg.beta_raw_scale,
         )
     columns = layout.persistent_state_columns() if cfg.critic_state is CriticState.PERSISTENT else None
     ue = MappoGroup(
