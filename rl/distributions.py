@@ -1,8 +1,9 @@
 """Policy heads over the [0, 1]^n action boxes: Beta (b-MAPPO) and Gaussian (Pure-MAPPO).
 
-Beta: per action dimension alpha, beta = softplus(.) + 1, so both exceed 1 and the density is unimodal
-and vanishes at the box's edges; samples lie in (0, 1) and need no clipping. A stored action may still
-round to exactly 0 or 1 in float32, where the Beta's log-density is -inf, so actions are clamped
+Beta: per action dimension alpha, beta = softplus(.) + 1 in the plain form, so both exceed 1 and the density is
+unimodal and vanishes at the box's edges, or softplus(s .) + c with a BetaShape (below 1, c lets the density rise
+to an edge); samples lie in [0, 1] and need no clipping. A stored action may round to exactly 0 or 1 in float32
+(often, for a concentration well below 1), where the Beta's log-density is infinite, so actions are clamped
 ``BETA_EDGE`` inside the support before log-probabilities are taken, at rollout and update time alike.
 
 Gaussian: a state-dependent mean and a learned, state-independent log standard deviation. Its samples
@@ -17,6 +18,7 @@ the ``--action mean`` of rl.policy_action (its name is the MAPPO reference's). T
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from enum import Enum
 from typing import ClassVar
 
@@ -37,43 +39,60 @@ class PolicyDistribution(Enum):
     GAUSSIAN = "gaussian"
 
 
-def check_raw_scale(raw_scale: float) -> None:
-    """A Beta head's raw_scale: a finite number > 0."""
-    if isinstance(raw_scale, bool) or not isinstance(raw_scale, int | float) or not 0 < raw_scale < math.inf:
-        raise ValueError(f"raw_scale = {raw_scale!r}: must be a finite number > 0")
+@dataclass(frozen=True)
+class BetaShape:
+    """How a network's raw outputs (r_alpha, r_beta) become a Beta's concentrations:
+    alpha = softplus(raw_scale * r_alpha) + min_concentration, and beta the same.
 
+    raw_scale multiplies the outputs before the softplus. The output layers start with gain 0.01 and zero bias,
+    so the initial policy hardly depends on it (alpha = beta = ln 2 + min_concentration within a few hundredths
+    at a scale of 5); what it changes is how far one optimiser step moves the Beta: a unit of raw output moves a
+    plain Beta's mean by about 0.15 where it moves a Gaussian's by 1 (docs/results.md, "The advantages' noise"),
+    and under Adam, whose steps do not grow with the gradient, a scale s moves it about s times as far.
 
-def beta_from_raw(
-    raw_alpha: torch.Tensor, raw_beta: torch.Tensor, raw_scale: float = 1.0, validate_args: bool | None = None
-) -> Beta:
-    """Beta(softplus(raw_scale * raw_alpha) + 1, softplus(raw_scale * raw_beta) + 1), elementwise.
-
-    raw_scale multiplies the network's outputs before the softplus. The heads start with gain 0.01 and zero
-    bias, so the initial policy is nearly the same for every scale (alpha = beta = 1 + ln 2, within a few
-    hundredths at a scale of 5); what the scale changes is how far one optimiser step moves the Beta: a unit of
-    raw output moves its mean by about 0.15 where it moves a Gaussian's by 1 (docs/results.md, "The advantages'
-    noise"), and under Adam, whose steps do not grow with the gradient, a scale s moves the Beta's parameters
-    about s times as far per step.
+    min_concentration is the least alpha and beta can be. At 1 (the plain softplus + 1 of Chou et al.'s Beta
+    policy) the density is unimodal and vanishes at both edges, so the policy can come near an edge of the box
+    but never put its mass there; below 1 the density may rise to an edge (J-shaped, or U-shaped with both
+    below 1), which lets it choose "wholly local" or "a full share" the way a clipped Gaussian's atom at the
+    edge does (docs/results.md, "b-MAPPO against Pure-MAPPO").
     """
-    softplus = nn.functional.softplus
-    if raw_scale != 1.0:
-        raw_alpha, raw_beta = raw_scale * raw_alpha, raw_scale * raw_beta
-    return Beta(softplus(raw_alpha) + 1.0, softplus(raw_beta) + 1.0, validate_args=validate_args)
+
+    raw_scale: float
+    min_concentration: float
+
+    def __post_init__(self) -> None:
+        for name in ("raw_scale", "min_concentration"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
+                raise ValueError(f"BetaShape.{name} = {value!r}: must be a finite number > 0")
+
+    def distribution(self, raw_alpha: torch.Tensor, raw_beta: torch.Tensor, validate_args: bool | None = None) -> Beta:
+        """The Beta of raw outputs (broadcast elementwise)."""
+        softplus = nn.functional.softplus
+        if self.raw_scale != 1.0:
+            raw_alpha, raw_beta = self.raw_scale * raw_alpha, self.raw_scale * raw_beta
+        floor = self.min_concentration
+        return Beta(softplus(raw_alpha) + floor, softplus(raw_beta) + floor, validate_args=validate_args)
+
+
+#: The Beta of the paper's b-MAPPO as the MAPPO-with-Beta references write it: softplus + 1, unscaled.
+PLAIN_BETA = BetaShape(raw_scale=1.0, min_concentration=1.0)
 
 
 class BetaHead(nn.Module):
-    """Linear layer -> (alpha, beta) = softplus(raw_scale * .) + 1 per action dimension (beta_from_raw)."""
+    """Linear layer -> (alpha, beta) per action dimension, by a BetaShape (the plain softplus + 1 by default)."""
 
-    def __init__(self, hidden_dim: int, action_dim: int, raw_scale: float = 1.0) -> None:
+    def __init__(self, hidden_dim: int, action_dim: int, shape: BetaShape = PLAIN_BETA) -> None:
         super().__init__()
-        check_raw_scale(raw_scale)
+        if not isinstance(shape, BetaShape):
+            raise ValueError(f"shape = {shape!r}: must be a BetaShape")
         self.linear = nn.Linear(hidden_dim, 2 * action_dim)
         self.action_dim = action_dim
-        self.raw_scale = float(raw_scale)
+        self.shape = shape
 
     def forward(self, features: torch.Tensor) -> Distribution:
         raw = self.linear(features)
-        return Independent(beta_from_raw(raw[..., : self.action_dim], raw[..., self.action_dim :], self.raw_scale), 1)
+        return Independent(self.shape.distribution(raw[..., : self.action_dim], raw[..., self.action_dim :]), 1)
 
     @staticmethod
     def prepare(actions: torch.Tensor) -> torch.Tensor:
@@ -143,6 +162,13 @@ QUADRATURE_CELLS = 1024
 _QUADRATURE_ROWS = 1024
 
 
+def _edge_cell_factor(concentration: torch.Tensor) -> torch.Tensor:
+    """The edge cell's exact mass over its midpoint rule's for the density x^(c - 1) near its edge (c < 1),
+    1 from c = 1 up (_clipped_cells)."""
+    c = concentration.clamp(max=1.0)
+    return torch.exp2(c - 1.0) / c
+
+
 def _clipped_cells(dist: Beta | Normal, cells: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The law of clip(X, 0, 1) on `cells` equal cells of (0, 1), float64, each (..., cells) or (...):
     (mass of each cell, CDF at each cell's midpoint, the atom at 0, the atom at 1).
@@ -158,6 +184,11 @@ def _clipped_cells(dist: Beta | Normal, cells: int) -> tuple[torch.Tensor, torch
         # cell would cost most of the time); less its largest value, so that exp cannot overflow.
         log_density = (a - 1.0) * mid.log() + (b - 1.0) * (-mid).log1p()
         mass = (log_density - log_density.amax(-1, keepdim=True)).exp()
+        # Below 1 a concentration makes the density singular at its edge, where the midpoint rule misses most
+        # of the edge cell's mass: x^(a - 1) integrates to h^a / a over (0, h) against h (h / 2)^(a - 1) at the
+        # midpoint, a factor 2^(a - 1) / a (5.3 at a = 0.1; 1 at a = 1, so the rule is unchanged from 1 up).
+        mass[..., 0] *= _edge_cell_factor(a[..., 0])
+        mass[..., -1] *= _edge_cell_factor(b[..., 0])
         mass = mass / mass.sum(-1, keepdim=True)
         zero = torch.zeros(mass.shape[:-1], dtype=torch.float64)
         return mass, mass.cumsum(-1) - 0.5 * mass, zero, zero
@@ -212,19 +243,24 @@ def argmax_probabilities(scores: Beta | Normal, cells: int = QUADRATURE_CELLS) -
 
 def mode(dist: Beta | Normal) -> torch.Tensor:
     """The mode of each of a Beta's or a Normal's components, in the dtype of its parameters: (alpha - 1) /
-    (alpha + beta - 2) for a Beta with alpha, beta >= 1 (BetaHead's), not both 1 (0.5 for the flat Beta(1, 1),
-    whose every point is a mode); the mean for a Normal.
+    (alpha + beta - 2) for a Beta with alpha, beta >= 1, not both 1 (0.5 for the flat Beta(1, 1), whose every
+    point is a mode); the mean for a Normal. A Beta with a concentration below 1 (BetaShape.min_concentration
+    < 1) has its density rise without bound at that edge: the mode is that edge, 0 for alpha < 1 and 1 for
+    beta < 1; with both below 1 it is the edge of the smaller one (the steeper rise), 0 on a tie.
 
     For an angle 2 pi x (the UAV heading) the Beta's mode is the mode of the angle's density on the circle: the
-    density vanishes at x = 0 and x = 1, which are one direction, so wrapping the interval onto the circle
-    leaves the Beta's density unchanged. The linear mean and median are no such thing: a broad Beta near alpha =
-    beta has its mean and median near 0.5 (due west) whatever its shape, where its mode still follows it."""
+    density vanishes at x = 0 and x = 1 (or, below 1, rises at them), which are one direction, so wrapping the
+    interval onto the circle leaves the Beta's density unchanged. The linear mean and median are no such thing:
+    a broad Beta near alpha = beta has its mean and median near 0.5 (due west) whatever its shape, where its
+    mode still follows it."""
     if isinstance(dist, Beta):
         a, b = dist.concentration1, dist.concentration0
-        if not (bool((a >= 1.0).all()) and bool((b >= 1.0).all())):  # NaN fails too
-            raise ValueError("mode: a Beta with alpha, beta >= 1 (unimodal), as BetaHead's")
+        if not (bool((a > 0.0).all()) and bool((b > 0.0).all())):  # NaN fails too
+            raise ValueError("mode: a Beta with alpha, beta > 0")
         excess = a + b - 2.0
-        return torch.where(excess > 0.0, (a - 1.0) / excess.clamp(min=torch.finfo(a.dtype).tiny), 0.5)
+        interior = torch.where(excess > 0.0, (a - 1.0) / excess.clamp(min=torch.finfo(a.dtype).tiny), 0.5)
+        edge = torch.where(a <= b, 0.0, 1.0).to(a.dtype)
+        return torch.where((a < 1.0) | (b < 1.0), edge, interior)
     if isinstance(dist, Normal):
         return dist.mean
     raise ValueError(f"mode: a Beta or a Normal, got {type(dist).__name__}")

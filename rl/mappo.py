@@ -9,13 +9,14 @@ instances of ``MappoGroup``; b-MAPPO and Pure-MAPPO differ only in the actor's d
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
 import torch
 from torch import nn
 
-from rl.distributions import PolicyDistribution
+from rl.distributions import BetaShape, PolicyDistribution
 from rl.networks import Actor, Critic, UeActorKind
 from rl.normalization import ValueNorm
 from uavflight.checks import require_enum, require_in_range, require_int_at_least, require_positive
@@ -75,9 +76,16 @@ class MappoConfig:
     critic_state: CriticState = CriticState.FULL
     ue_advantage: AdvantageKind = AdvantageKind.GAE
     uav_cpu_advantage: AdvantageKind = AdvantageKind.GAE
-    # The Beta heads' raw_scale (rl.distributions.beta_from_raw): the same initial policy, s times the step a
-    # Beta takes per update; 1 is the plain softplus + 1 of the paper's form. Unused by Pure-MAPPO.
+    # How the Beta heads' outputs become concentrations (rl.distributions.BetaShape): alpha, beta =
+    # softplus(beta_raw_scale * raw) + beta_min_concentration; 1 and 1 are the plain softplus + 1 of the paper's
+    # form. Unused by Pure-MAPPO.
     beta_raw_scale: float = 1.0
+    beta_min_concentration: float = 1.0
+
+    @property
+    def beta_shape(self) -> BetaShape:
+        """The Beta heads' BetaShape."""
+        return BetaShape(self.beta_raw_scale, self.beta_min_concentration)
 
     @property
     def ue_lambda(self) -> float:
@@ -96,8 +104,12 @@ class MappoConfig:
                 "gaussian_init_std",
                 "reward_clip",
                 "beta_raw_scale",
+                "beta_min_concentration",
             ),
         )
+        for name in ("beta_raw_scale", "beta_min_concentration"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"MappoConfig.{name} = {getattr(self, name)!r}: must be finite")
         require_enum(self, "ue_actor", UeActorKind)
         require_enum(self, "critic_state", CriticState)
         require_enum(self, "ue_advantage", AdvantageKind)
@@ -185,9 +197,7 @@ class MappoGroup(nn.Module):
         self.config = config
         self.num_agents = num_agents
         if actor is None:
-            actor = Actor(
-                obs_dim, action_dim, hidden, distribution, config.gaussian_init_std, beta_raw_scale=config.beta_raw_scale
-            )
+            actor = Actor(obs_dim, action_dim, hidden, distribution, config.gaussian_init_std, beta=config.beta_shape)
         elif split_at is not None:
             raise ValueError("split_at needs the Actor's independent components, not a prebuilt actor")
         if split_at is not None and not 0 < split_at < action_dim:

@@ -16,13 +16,13 @@ from torch import nn
 from torch.distributions import Beta, Categorical, Distribution, Normal
 
 from rl.distributions import (
+    PLAIN_BETA,
     AssociationThenPartition,
     BetaHead,
+    BetaShape,
     CategoricalThenPartition,
     GaussianHead,
     PolicyDistribution,
-    beta_from_raw,
-    check_raw_scale,
 )
 
 #: Region-normalised UE-to-UAV offsets are ~0.1-0.7; scaled so the per-UAV branch's tanh layers see O(1).
@@ -76,14 +76,15 @@ class Actor(nn.Module):
         distribution: PolicyDistribution,
         gaussian_init_std: float,
         *,
-        beta_raw_scale: float = 1.0,
+        beta: BetaShape = PLAIN_BETA,
     ) -> None:
-        """beta_raw_scale: the Beta head's raw_scale (rl.distributions.beta_from_raw); unused by a Gaussian."""
+        """beta: how the Beta head's outputs become its concentrations (rl.distributions.BetaShape); unused by a
+        Gaussian."""
         super().__init__()
         self.trunk = mlp(obs_dim, hidden)
         self.distribution = distribution
         if distribution is PolicyDistribution.BETA:
-            self.head: BetaHead | GaussianHead = BetaHead(hidden[-1], action_dim, beta_raw_scale)
+            self.head: BetaHead | GaussianHead = BetaHead(hidden[-1], action_dim, beta)
         else:
             self.head = GaussianHead(hidden[-1], action_dim, gaussian_init_std)
         nn.init.orthogonal_(self.head.linear.weight, gain=0.01)
@@ -103,8 +104,10 @@ class Actor(nn.Module):
         return self.head.mode(dist)
 
 
-def _check_branch_actor(num_ues: int, num_uavs: int, obs_dim: int, gaussian_init_std: float) -> None:
+def _check_branch_actor(num_ues: int, num_uavs: int, obs_dim: int, gaussian_init_std: float, beta: BetaShape) -> None:
     """The per-UAV-branch actors' arguments: an observation that holds the layout the branches read."""
+    if not isinstance(beta, BetaShape):
+        raise ValueError(f"beta = {beta!r}: must be a BetaShape")
     if obs_dim < num_ues + 2 * num_uavs + 2:
         raise ValueError(f"obs_dim = {obs_dim} cannot hold K = {num_ues} ids, 2M = {2 * num_uavs} and 2")
     if not gaussian_init_std > 0:
@@ -136,13 +139,12 @@ class AutoregressiveUeActor(nn.Module):
         distribution: PolicyDistribution,
         gaussian_init_std: float,
         *,
-        beta_raw_scale: float = 1.0,
+        beta: BetaShape = PLAIN_BETA,
     ) -> None:
         super().__init__()
-        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
-        check_raw_scale(beta_raw_scale)
+        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std, beta)
         self.num_ues, self.num_uavs, self.distribution = num_ues, num_uavs, distribution
-        self.beta_raw_scale = float(beta_raw_scale)
+        self.beta = beta
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
         self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
@@ -166,10 +168,9 @@ class AutoregressiveUeActor(nn.Module):
         score = self.score_out(features) + self.score_by_index(embedding).unflatten(-1, (m, -1))
         rho = self.rho_out(features)  # (..., M, 1 or 2)
         if self.distribution is PolicyDistribution.BETA:
-            scale = self.beta_raw_scale
             return AssociationThenPartition(
-                beta_from_raw(score[..., 0], score[..., 1], scale, validate_args=False),
-                beta_from_raw(rho[..., 0], rho[..., 1], scale, validate_args=False),
+                self.beta.distribution(score[..., 0], score[..., 1], validate_args=False),
+                self.beta.distribution(rho[..., 0], rho[..., 1], validate_args=False),
             )
         std = self.log_std.exp()
         score_mean, rho_mean = score[..., 0], rho[..., 0]
@@ -215,13 +216,12 @@ class HybridUeActor(nn.Module):
         gaussian_init_std: float,
         *,
         with_rho: bool = True,
-        beta_raw_scale: float = 1.0,
+        beta: BetaShape = PLAIN_BETA,
     ) -> None:
         super().__init__()
-        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std)
-        check_raw_scale(beta_raw_scale)
+        _check_branch_actor(num_ues, num_uavs, obs_dim, gaussian_init_std, beta)
         self.num_ues, self.num_uavs, self.distribution, self.with_rho = num_ues, num_uavs, distribution, with_rho
-        self.beta_raw_scale = float(beta_raw_scale)
+        self.beta = beta
         self.trunk = mlp(obs_dim, hidden)
         # Offset (2) and distance (1) beside the embedding; no LayerNorm: the distance's scale is the point.
         self.branch = mlp(hidden[-1] + 3, hidden, input_norm=False)
@@ -251,7 +251,7 @@ class HybridUeActor(nn.Module):
             return CategoricalThenPartition(association)
         rho = self.rho_out(features)  # (..., M, 2 or 1)
         if self.distribution is PolicyDistribution.BETA:
-            x_dist: Beta | Normal = beta_from_raw(rho[..., 0], rho[..., 1], self.beta_raw_scale, validate_args=False)
+            x_dist: Beta | Normal = self.beta.distribution(rho[..., 0], rho[..., 1], validate_args=False)
         else:
             x_dist = Normal(rho[..., 0], self.log_std.exp().expand_as(rho[..., 0]), validate_args=False)
         return CategoricalThenPartition(association, x_dist)

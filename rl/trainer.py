@@ -125,7 +125,7 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
             cfg.ue_hidden,
             dist,
             cfg.gaussian_init_std,
-            beta_raw_scale=cfg.beta_raw_scale,
+            beta=cfg.beta_shape,
         )
     elif cfg.ue_actor is UeActorKind.HYBRID:
         # The hybrid actor's association is a Categorical of its own, so with the convex partition it is that
@@ -138,7 +138,7 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
             dist,
             cfg.gaussian_init_std,
             with_rho=config.env.partition is not PartitionRule.CONVEX,
-            beta_raw_scale=cfg.beta_raw_scale,
+            beta=cfg.beta_shape,
         )
     columns = layout.persistent_state_columns() if cfg.critic_state is CriticState.PERSISTENT else None
     ue = MappoGroup(

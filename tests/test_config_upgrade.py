@@ -69,3 +69,29 @@ def test_both_noise_places_given_is_refused() -> None:
 def test_todays_layout_passes_unchanged() -> None:
     today = json.loads(TrainConfig().to_json())
     assert upgrade_train_document(today, "x") is today
+
+
+def test_mappo_fields_added_later_keep_the_values_an_old_run_had() -> None:
+    # bec1b9f wrote its mappo section whole, before the advantage options and the Beta's raw scale existed: the
+    # run it describes had GAE everywhere, the full critic state and the plain softplus, whatever today's
+    # defaults are.
+    mappo = TrainConfig.from_json(OLD.read_text()).mappo
+    assert (mappo.critic_state.value, mappo.ue_advantage.value, mappo.uav_cpu_advantage.value) == ("full", "gae", "gae")
+    assert (mappo.beta_raw_scale, mappo.beta_min_concentration) == (1.0, 1.0)
+    # A section written with the advantage options but before the raw scale.
+    old = _old()
+    old["mappo"].update(critic_state="persistent", ue_advantage="immediate", uav_cpu_advantage="immediate")
+    mappo = TrainConfig.from_json(json.dumps(old)).mappo
+    assert mappo.ue_advantage.value == "immediate" and mappo.beta_min_concentration == 1.0
+
+
+def test_a_partial_mappo_section_takes_todays_defaults() -> None:
+    old = _old()
+    old["mappo"] = {"learning_rate": 1e-3}
+    config = TrainConfig.from_json(json.dumps(old))
+    today = TrainConfig().mappo
+    assert config.mappo.learning_rate == 1e-3
+    assert (config.mappo.ue_advantage, config.mappo.beta_min_concentration) == (
+        today.ue_advantage,
+        today.beta_min_concentration,
+    )

@@ -62,6 +62,20 @@ def test_the_association_is_the_most_probable_pick_not_the_argmax_of_the_means()
     np.testing.assert_array_equal(ue_decision(dist, num_uavs=2)[0, :2].numpy(), [0.0, 1.0])
 
 
+def test_scores_with_concentrations_below_one_against_monte_carlo():
+    # J- and U-shaped Betas (BetaShape.min_concentration < 1): the density is singular at an edge, where the
+    # midpoint rule alone would miss most of the edge cell's mass.
+    scores = Beta(
+        torch.tensor([[0.2, 1.5, 0.6], [0.5, 0.5, 3.0]], dtype=torch.float64),
+        torch.tensor([[0.7, 0.3, 2.0], [0.5, 0.2, 3.0]], dtype=torch.float64),
+    )
+    p = argmax_probabilities(scores)
+    for row in range(2):
+        counts = _mc_counts(scores.sample((400_000,))[:, row].numpy())
+        np.testing.assert_allclose(p[row].numpy(), counts, atol=4 * math.sqrt(0.25 / 400_000) + 1e-3)
+    np.testing.assert_allclose(p.sum(-1).numpy(), 1.0, atol=1e-9)
+
+
 def test_clipped_gaussian_scores_tie_at_one_and_the_lower_index_wins():
     # Both means are above 1, so both draws clip to 1 most of the time and the environment's argmax takes the
     # first: UAV 0 wins though UAV 1's mean is higher. The atoms of the clip decide it.
@@ -104,8 +118,15 @@ def test_mode_by_hand_and_its_edge_cases():
     got = mode(Beta(torch.tensor([3.0, 1.0, 4.0, 1.0]), torch.tensor([2.0, 3.0, 1.0, 1.0])))
     np.testing.assert_allclose(got.numpy(), [2 / 3, 0.0, 1.0, 0.5])  # the flat Beta(1, 1): its middle
     assert float(mode(Normal(torch.tensor(0.3), torch.tensor(2.0)))) == pytest.approx(0.3)
-    with pytest.raises(ValueError, match="alpha, beta >= 1"):
-        mode(Beta(torch.tensor([0.5]), torch.tensor([2.0])))
+    # Below 1 the density rises without bound at that edge (brute force: the largest density on a fine grid).
+    a, b = torch.tensor([0.5, 2.0, 0.3, 0.6, 0.4]), torch.tensor([2.0, 0.7, 0.6, 0.3, 0.4])
+    np.testing.assert_allclose(mode(Beta(a, b)).numpy(), [0.0, 1.0, 0.0, 1.0, 0.0])
+    grid = torch.linspace(1e-9, 1 - 1e-9, 10_001, dtype=torch.float64)
+    for i in range(3):
+        peak = grid[Beta(a[i].double(), b[i].double()).log_prob(grid).argmax()]
+        assert float(peak) == pytest.approx(float(mode(Beta(a[i], b[i]))), abs=1e-6)
+    with pytest.raises(ValueError, match="alpha, beta > 0"):
+        mode(Beta(torch.tensor([-1.0]), torch.tensor([2.0]), validate_args=False))
 
 
 def test_gaussian_decisions_are_its_means_and_the_clip_decides_the_association():
