@@ -67,20 +67,23 @@ class MappoConfig:
     critic_hidden: tuple[int, ...] = (128, 128)
     gaussian_init_std: float = 0.3
     reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
-    # The UE actor: the MLP (default, the paper's form: independent dimensions) or the per-UAV branches with
-    # rho drawn after the association (rl.networks.AutoregressiveUeActor; docs/results.md), or the hybrid one: a
-    # Categorical association, then rho from the chosen UAV's branch (rl.networks.HybridUeActor).
-    ue_actor: UeActorKind = UeActorKind.MLP
+    # The defaults below are the configuration that trained best over 3 seeds of 300 RUCKIG episodes
+    # (docs/results.md, "The learners against the baselines"); the paper's form is one --set each away:
+    # mappo.ue_actor=mlp mappo.ue_advantage=gae mappo.uav_cpu_advantage=gae mappo.beta_min_concentration=1.
+    # The UE actor: the hybrid one (a Categorical association, then rho from the chosen UAV's branch:
+    # rl.networks.HybridUeActor), the MLP (the paper's form: independent dimensions, argmax over M scores) or
+    # the per-UAV branches with rho drawn after the association (rl.networks.AutoregressiveUeActor).
+    ue_actor: UeActorKind = UeActorKind.HYBRID
     # What the critics see (CriticState), the UE group's advantage and that of the UAV's CPU components (the
     # share and the split; the acceleration keeps GAE, with a probability ratio and clipping of its own).
     critic_state: CriticState = CriticState.FULL
-    ue_advantage: AdvantageKind = AdvantageKind.GAE
-    uav_cpu_advantage: AdvantageKind = AdvantageKind.GAE
+    ue_advantage: AdvantageKind = AdvantageKind.IMMEDIATE
+    uav_cpu_advantage: AdvantageKind = AdvantageKind.IMMEDIATE
     # How the Beta heads' outputs become concentrations (rl.distributions.BetaShape): alpha, beta =
     # softplus(beta_raw_scale * raw) + beta_min_concentration; 1 and 1 are the plain softplus + 1 of the paper's
-    # form. Unused by Pure-MAPPO.
+    # form, below 1 the policy can put its mass at an edge of the box. Unused by Pure-MAPPO.
     beta_raw_scale: float = 1.0
-    beta_min_concentration: float = 1.0
+    beta_min_concentration: float = 0.1
 
     @property
     def beta_shape(self) -> BetaShape:

@@ -22,7 +22,13 @@ def _old() -> dict:
 
 #: The defaults changed since bec1b9f that its file writes out, as config_differences names them; a file keeps
 #: what it says (nothing a user gave is changed), so these are the only differences from today's default.
-CHANGED_DEFAULTS = ["env.fleet.fence.margin_m: 10.0 != 20.0"]
+CHANGED_DEFAULTS = [
+    "env.fleet.fence.margin_m: 10.0 != 20.0",
+    "mappo.beta_min_concentration: 1.0 != 0.1",
+    "mappo.uav_cpu_advantage: 'gae' != 'immediate'",
+    "mappo.ue_actor: 'mlp' != 'hybrid'",
+    "mappo.ue_advantage: 'gae' != 'immediate'",
+]
 
 
 def test_an_old_default_config_is_todays_default_but_for_the_changed_defaults(tmp_path: Path) -> None:

@@ -65,8 +65,9 @@ def test_the_trainer_builds_what_the_options_say():
     first = next(m for m in ue.critic.trunk.modules() if isinstance(m, torch.nn.Linear))
     assert first.in_features == columns
     assert uav.split_at == Layout.UAV_CPU_FROM and ue.split_at is None
-    _, default_uav = build_groups(TrainConfig(), layout)
-    assert default_uav.split_at is None
+    gae = MappoConfig(ue_advantage=AdvantageKind.GAE, uav_cpu_advantage=AdvantageKind.GAE)
+    _, gae_uav = build_groups(TrainConfig(mappo=gae), layout)
+    assert gae_uav.split_at is None
 
 
 def uav_batch(group: MappoGroup, obs_dim: int, n: int, adv: torch.Tensor, adv_cpu: torch.Tensor) -> GroupBatch:
