@@ -57,7 +57,8 @@ _MAPPO_FIRST_FIELDS = frozenset(
 #: The ``mappo`` fields added since, generation by generation, each with the value a run had before it.
 _MAPPO_LATER_FIELDS: tuple[dict[str, Any], ...] = (
     {"critic_state": "full", "ue_advantage": "gae", "uav_cpu_advantage": "gae"},  # 34f8197
-    {"beta_raw_scale": 1.0, "beta_min_concentration": 1.0},  # the Beta heads' shape (issue 17)
+    {"beta_raw_scale": 1.0},  # 7451491
+    {"beta_min_concentration": 1.0},  # bba4de6
 )
 
 

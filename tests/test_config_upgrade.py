@@ -89,6 +89,10 @@ def test_mappo_fields_added_later_keep_the_values_an_old_run_had() -> None:
     old["mappo"].update(critic_state="persistent", ue_advantage="immediate", uav_cpu_advantage="immediate")
     mappo = TrainConfig.from_json(json.dumps(old)).mappo
     assert mappo.ue_advantage.value == "immediate" and mappo.beta_min_concentration == 1.0
+    # One written with the raw scale but before the least concentration (a plain Beta's floor of 1).
+    old["mappo"]["beta_raw_scale"] = 2.0
+    mappo = TrainConfig.from_json(json.dumps(old)).mappo
+    assert (mappo.beta_raw_scale, mappo.beta_min_concentration) == (2.0, 1.0)
 
 
 def test_a_partial_mappo_section_takes_todays_defaults() -> None:
