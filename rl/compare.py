@@ -45,6 +45,7 @@ from mec.core import EnvConfig
 from mec.progress import Progress
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
+from rl.distributions import PolicyDistribution
 from rl.maddpg import MaddpgConfig
 from rl.mappo import MappoConfig
 from rl.score import (
@@ -83,10 +84,26 @@ def run_figures(run: Path, last: int) -> tuple[str, dict[str, float], TrainConfi
     return group_name(config), figures, config
 
 
+#: The PPO settings that act on Beta heads only: a Gaussian (Pure-MAPPO) run's values of them change nothing.
+BETA_ONLY_SETTINGS = ("beta_raw_scale", "beta_min_concentration")
+
+
+def acting_config(config: TrainConfig) -> TrainConfig:
+    """config with the settings that do not act on its algorithm at their defaults (BETA_ONLY_SETTINGS for a
+    Gaussian policy), so that runs which train alike share a row whatever those settings say."""
+    if not config.algo.is_mappo or config.algo.distribution is not PolicyDistribution.GAUSSIAN:
+        return config
+    default = MappoConfig()
+    inert = {name: getattr(default, name) for name in BETA_ONLY_SETTINGS}
+    return dataclasses.replace(config, mappo=dataclasses.replace(config.mappo, **inert))
+
+
 def group_name(config: TrainConfig) -> str:
     """algorithm/flight mode, then each PPO setting (``mappo.*``) the run changed from its default, as
     ``field=value``: a variant (another UE actor, another lambda) is a row of its own, named by how to get
-    it with ``--set mappo.FIELD=VALUE``; for MADDPG its own settings (``maddpg.*``) instead."""
+    it with ``--set mappo.FIELD=VALUE``; for MADDPG its own settings (``maddpg.*``) instead. Settings that do
+    not act on the algorithm (acting_config) are not named."""
+    config = acting_config(config)
     name = f"{config.algo.value}/{config.env.flight.value}"
     own, default = (config.mappo, MappoConfig()) if config.algo.is_mappo else (config.maddpg, MaddpgConfig())
     default = to_jsonable(default)
@@ -105,7 +122,9 @@ def check_one_config_per_group(runs: list[Path], configs: list[TrainConfig]) -> 
             first[name] = (run, config)
             continue
         other_run, other = first[name]
-        differences = config_differences(dataclasses.replace(other, seed=0), dataclasses.replace(config, seed=0))
+        differences = config_differences(
+            dataclasses.replace(acting_config(other), seed=0), dataclasses.replace(acting_config(config), seed=0)
+        )
         if differences:
             raise ValueError(
                 f"{run} and {other_run} would share the row {name} but differ in more than the seed: "

@@ -150,3 +150,20 @@ def test_compare_builds_the_table_with_baselines(tmp_path, run_main):
     assert proc.returncode == 2 and "different environments" in proc.stderr
     proc = run_main(compare.main, *runs, str(tmp_path / "run_long"), "--last", "2")
     assert proc.returncode == 2 and "episodes: 3 != 4" in proc.stderr
+
+
+def test_a_gaussian_runs_beta_settings_neither_name_nor_split_its_row(tmp_path) -> None:
+    import dataclasses
+
+    from rl.compare import check_one_config_per_group, group_name
+    from rl.config import Algo, TrainConfig
+    from rl.mappo import MappoConfig
+
+    plain = TrainConfig(algo=Algo.MAPPO)
+    floored = dataclasses.replace(plain, seed=1, mappo=MappoConfig(beta_min_concentration=1.0, beta_raw_scale=2.0))
+    assert group_name(plain) == group_name(floored) == "mappo/ideal"
+    check_one_config_per_group([tmp_path / "a", tmp_path / "b"], [plain, floored])  # one row, no refusal
+    # For b-MAPPO they act, and are named: a row of their own.
+    beta = dataclasses.replace(floored, algo=Algo.BMAPPO)
+    assert group_name(beta) == "bmappo/ideal/beta_raw_scale=2.0/beta_min_concentration=1.0"
+    assert group_name(dataclasses.replace(plain, algo=Algo.BMAPPO)) == "bmappo/ideal"
