@@ -1,18 +1,18 @@
 """``python -m rl.compare RUN_DIR ... [--last 20] [--baselines] [--json]``: the results table of several runs.
 
-Runs are grouped by algorithm, flight mode and the PPO settings they changed from the defaults (their
-config.json's ``mappo`` fields; ``bmappo/ruckig/ue_actor=autoregressive``, say), and runs of one group must
-differ in nothing but the seed; for each group the table gives, per
-figure, the mean and standard deviation over the group's seeds of each run's mean over its last
-``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines``
-adds the baselines of ``rl.baselines``, the uniform-random policy, the heuristic of ``mec.inspect`` and the
-paper's Greedy (``mec.greedy``), evaluated on the same scenario and flight mode (``--baseline-episodes``
-worlds, seeds 0..2, rl.trainer.evaluation_episode's worlds), with progress on stderr; and the best-response
-rows of ``mec.best_response`` (its UEs-and-UAVs row, ``ue_uav_best``, with the UAVs hovering at their starts
-and at their UEs' centroids, full knowledge per slot: ``best_response_start``, ``best_response_centroids``) on
-those very worlds (rl.score). The convergence curves
-themselves: ``python -m rl.plot RUN_DIR ... --out curves.png`` (the same grouping), or each run's TensorBoard
-scalars (``tensorboard --logdir runs``).
+Runs are grouped by algorithm, flight mode and the PPO settings they changed from the defaults (their config.json's
+``mappo`` fields; ``bmappo/ruckig/ue_actor=autoregressive``, say), and runs of one group must differ in nothing but
+the seed; for each group the table gives, per figure (FIGURES: the UE and UAV rewards, E_total and its parts, the
+deadline shares), the mean and standard deviation over the group's seeds of each run's mean over its last
+``--last`` training episodes (the issue's "mean +- std of the last 20 episodes"). ``--baselines`` adds the
+baselines of ``rl.baselines``, the uniform-random policy, the heuristic of ``mec.inspect`` and the paper's Greedy
+(``mec.greedy``), evaluated on the same scenario and flight mode (``--baseline-episodes`` worlds, seeds 0..2,
+rl.trainer.evaluation_episode's worlds), with progress on stderr; and the best-response rows of
+``mec.best_response`` (its UEs-and-UAVs row, ``ue_uav_best``, with the UAVs hovering at their starts and at their
+UEs' centroids, full knowledge per slot: ``best_response_start``, ``best_response_centroids``) on those very worlds
+(rl.score; they total the energies without parting them: n/a there). The convergence curves themselves: ``python -m
+rl.plot RUN_DIR ... --out curves.png`` (the same grouping), or each run's TensorBoard scalars (``tensorboard
+--logdir runs``).
 
 Every row also has ``ue_score``, the normalised UE score S = (R - R_random) / (R_ceiling - R_random) of rl.score
 (R_ceiling: best_response_centroids' UE reward, a per-slot full-knowledge reference, not a bound: S > 1 is
@@ -63,7 +63,21 @@ from rl.score import (
 )
 from rl.trainer import CONFIG, METRICS, evaluation_episode
 
-FIGURES = ("weighted_energy_j", "ue_energy_j", "uav_energy_j", "deadline_met_wc", "deadline_met_real", "ue_reward")
+FIGURES = (
+    "ue_reward",
+    "uav_reward",
+    "weighted_energy_j",
+    "ue_energy_j",
+    "uav_energy_j",
+    "energy_ue_local_j",
+    "energy_ue_offload_j",
+    "energy_uav_compute_j",
+    "energy_uav_fly_j",
+    "deadline_met_wc",
+    "deadline_met_real",
+)
+#: The FIGURES mec.best_response's rows do not have (it totals the energies without parting them): n/a there.
+BEST_RESPONSE_LACKS = ("energy_ue_local_j", "energy_ue_offload_j", "energy_uav_compute_j", "energy_uav_fly_j")
 #: The normalised UE score of every row (rl.score), beside FIGURES.
 SCORE = "ue_score"
 PROG = "python -m rl.compare"
@@ -189,7 +203,12 @@ def best_response_figures(
     out = []
     for seed in range(seeds):
         worlds = best_response_worlds(env, episodes, seed, config, cache, progress)
-        out.append({key: float(np.mean([w[CEILING_ROW][key] for w in worlds])) for key in FIGURES})
+        out.append(
+            {
+                key: None if key in BEST_RESPONSE_LACKS else float(np.mean([w[CEILING_ROW][key] for w in worlds]))
+                for key in FIGURES
+            }
+        )
     return out
 
 
