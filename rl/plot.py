@@ -149,7 +149,9 @@ def draw(curves: list[GroupCurve], out: Path, *, title: str | None = None, smoot
         ax.grid(alpha=0.3)
     for ax in axes[2:]:
         ax.set_xlabel("training episode")
-    axes[0].legend(fontsize="small")
+    # Below the panels, not inside one: a variant's name (its --set settings) can be wider than a panel.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize="small")
     note = "mean ± 1 std over seeds" + (f", trailing mean over {smooth} episodes" if smooth > 1 else "")
     fig.suptitle(f"{title}\n{note}" if title else note, fontsize="medium")
     buffer = io.BytesIO()
