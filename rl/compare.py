@@ -42,6 +42,7 @@ from mec.best_response import Placement
 from mec.cli import add_progress_arguments, parse_count, run_cli
 from mec.config_io import to_jsonable
 from mec.core import EnvConfig
+from mec.episode_stats import SUMMARY_KEYS
 from mec.progress import Progress
 from rl.baselines import Baseline, controller_for
 from rl.config import TrainConfig, config_differences
@@ -63,19 +64,8 @@ from rl.score import (
 )
 from rl.trainer import CONFIG, METRICS, evaluation_episode
 
-FIGURES = (
-    "ue_reward",
-    "uav_reward",
-    "weighted_energy_j",
-    "ue_energy_j",
-    "uav_energy_j",
-    "energy_ue_local_j",
-    "energy_ue_offload_j",
-    "energy_uav_compute_j",
-    "energy_uav_fly_j",
-    "deadline_met_wc",
-    "deadline_met_real",
-)
+#: The rewards, then an episode summary's energies and deadline shares (the first of mec.episode_stats' keys).
+FIGURES = ("ue_reward", "uav_reward", *SUMMARY_KEYS[: SUMMARY_KEYS.index("deadline_met_real") + 1])
 #: The FIGURES mec.best_response's rows do not have (it totals the energies without parting them): n/a there.
 BEST_RESPONSE_LACKS = ("energy_ue_local_j", "energy_ue_offload_j", "energy_uav_compute_j", "energy_uav_fly_j")
 #: The normalised UE score of every row (rl.score), beside FIGURES.

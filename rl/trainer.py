@@ -112,33 +112,19 @@ def build_groups(config: TrainConfig, layout: Layout) -> tuple[MappoGroup, Mappo
     ue_actor = None
     # With the convex partition (DRL+CVX) the UE actor draws the association only: rho is not its action.
     ue_action_dim = layout.ue_action_dim - (config.env.partition is PartitionRule.CONVEX)
+    branch_actor_args = (layout.num_ues, layout.num_uavs, layout.ue_obs_dim, cfg.ue_hidden, dist, cfg.gaussian_init_std)
     if cfg.ue_actor is UeActorKind.AUTOREGRESSIVE:
         if config.env.partition is PartitionRule.CONVEX:
             raise ValueError(
                 "mappo.ue_actor = autoregressive draws rho after the association; with the convex partition "
                 f"(--algo {config.algo.value}) rho is not learned: use mappo.ue_actor = mlp or hybrid"
             )
-        ue_actor = AutoregressiveUeActor(
-            layout.num_ues,
-            layout.num_uavs,
-            layout.ue_obs_dim,
-            cfg.ue_hidden,
-            dist,
-            cfg.gaussian_init_std,
-            beta=cfg.beta_shape,
-        )
+        ue_actor = AutoregressiveUeActor(*branch_actor_args, beta=cfg.beta_shape)
     elif cfg.ue_actor is UeActorKind.HYBRID:
         # The hybrid actor's association is a Categorical of its own, so with the convex partition it is that
         # Categorical alone (the one-hot of the UAV, M components).
         ue_actor = HybridUeActor(
-            layout.num_ues,
-            layout.num_uavs,
-            layout.ue_obs_dim,
-            cfg.ue_hidden,
-            dist,
-            cfg.gaussian_init_std,
-            with_rho=config.env.partition is not PartitionRule.CONVEX,
-            beta=cfg.beta_shape,
+            *branch_actor_args, with_rho=config.env.partition is not PartitionRule.CONVEX, beta=cfg.beta_shape
         )
     columns = layout.persistent_state_columns() if cfg.critic_state is CriticState.PERSISTENT else None
     ue = MappoGroup(
