@@ -59,6 +59,7 @@ _MAPPO_LATER_FIELDS: tuple[dict[str, Any], ...] = (
     {"critic_state": "full", "ue_advantage": "gae", "uav_cpu_advantage": "gae"},  # 34f8197
     {"beta_raw_scale": 1.0},  # 7451491
     {"beta_min_concentration": 1.0},  # bba4de6
+    {"lr_schedule": "constant"},  # the linear learning-rate decay
 )
 
 

@@ -43,6 +43,25 @@ class AdvantageKind(Enum):
     IMMEDIATE = "immediate"
 
 
+class LrSchedule(Enum):
+    """The learning rate over a run: the paper's constant one, or the MAPPO reference's linear decay
+    (``use_linear_lr_decay``: iteration i of n updates at learning_rate * (1 - i / n)). The decay is for the
+    drift of a run's last third: without it b-MAPPO's UE reward peaks near episode 130 and falls back
+    (docs/results.md, "The learning rate")."""
+
+    CONSTANT = "constant"
+    LINEAR = "linear"
+
+
+def learning_rate_at(config: MappoConfig, iteration: int, iterations: int) -> float:
+    """The learning rate of the update of iteration (0-based) of a run of iterations (LrSchedule)."""
+    if not 0 <= iteration < iterations:
+        raise ValueError(f"iteration = {iteration}: must lie in [0, {iterations})")
+    if config.lr_schedule is LrSchedule.CONSTANT:
+        return config.learning_rate
+    return config.learning_rate * (1.0 - iteration / iterations)
+
+
 @dataclass(frozen=True)
 class MappoConfig:
     """PPO hyper-parameters (paper Sec. V where it gives them, else the MAPPO reference's defaults)."""
@@ -51,8 +70,8 @@ class MappoConfig:
     gamma: float = 0.98  # paper Sec. V
     gae_lambda: float = 0.95  # MAPPO reference
     # The UE group's own GAE lambda; None: gae_lambda. A UE's decision moves only its own slot's reward, so
-    # every later TD error in its advantage is noise to it; a small lambda leaves them out (docs/results.md
-    # "Training results").
+    # every later TD error in its advantage is noise to it; a small lambda leaves them out (docs/results.md,
+    # "What did not work": the immediate advantages below replaced it).
     ue_gae_lambda: float | None = None
     clip_ratio: float = 0.2  # MAPPO reference
     value_clip: float = 0.2  # MAPPO reference (on normalised values)
@@ -69,7 +88,8 @@ class MappoConfig:
     reward_clip: float = 5.0  # paper Sec. V: rewards forced into [-5, 5]
     # The defaults below are the configuration that trained best over 3 seeds of 300 RUCKIG episodes
     # (docs/results.md, "The learners against the baselines"); the paper's form is one --set each away:
-    # mappo.ue_actor=mlp mappo.ue_advantage=gae mappo.uav_cpu_advantage=gae mappo.beta_min_concentration=1.
+    # mappo.ue_actor=mlp mappo.ue_advantage=gae mappo.uav_cpu_advantage=gae mappo.beta_min_concentration=1
+    # mappo.lr_schedule=constant.
     # The UE actor: the hybrid one (a Categorical association, then rho from the chosen UAV's branch:
     # rl.networks.HybridUeActor), the MLP (the paper's form: independent dimensions, argmax over M scores) or
     # the per-UAV branches with rho drawn after the association (rl.networks.AutoregressiveUeActor).
@@ -84,6 +104,7 @@ class MappoConfig:
     # form, below 1 the policy can put its mass at an edge of the box. Unused by Pure-MAPPO.
     beta_raw_scale: float = 1.0
     beta_min_concentration: float = 0.1
+    lr_schedule: LrSchedule = LrSchedule.LINEAR
 
     @property
     def beta_shape(self) -> BetaShape:
@@ -117,6 +138,7 @@ class MappoConfig:
         require_enum(self, "critic_state", CriticState)
         require_enum(self, "ue_advantage", AdvantageKind)
         require_enum(self, "uav_cpu_advantage", AdvantageKind)
+        require_enum(self, "lr_schedule", LrSchedule)
         require_in_range(self, "gamma", 0.0, 1.0)
         require_in_range(self, "gae_lambda", 0.0, 1.0)
         if self.ue_gae_lambda is not None:
@@ -213,6 +235,12 @@ class MappoGroup(nn.Module):
         self.value_norm = ValueNorm()
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, eps=1e-5)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.learning_rate, eps=1e-5)
+
+    def set_learning_rate(self, learning_rate: float) -> None:
+        """The rate of both optimisers' next steps (LrSchedule); Adam's moments are kept."""
+        for opt in (self.actor_opt, self.critic_opt):
+            for param_group in opt.param_groups:
+                param_group["lr"] = learning_rate
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:

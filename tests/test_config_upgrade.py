@@ -25,6 +25,7 @@ def _old() -> dict:
 CHANGED_DEFAULTS = [
     "env.fleet.fence.margin_m: 10.0 != 20.0",
     "mappo.beta_min_concentration: 1.0 != 0.1",
+    "mappo.lr_schedule: 'constant' != 'linear'",
     "mappo.uav_cpu_advantage: 'gae' != 'immediate'",
     "mappo.ue_actor: 'mlp' != 'hybrid'",
     "mappo.ue_advantage: 'gae' != 'immediate'",
@@ -84,6 +85,7 @@ def test_mappo_fields_added_later_keep_the_values_an_old_run_had() -> None:
     mappo = TrainConfig.from_json(OLD.read_text()).mappo
     assert (mappo.critic_state.value, mappo.ue_advantage.value, mappo.uav_cpu_advantage.value) == ("full", "gae", "gae")
     assert (mappo.beta_raw_scale, mappo.beta_min_concentration) == (1.0, 1.0)
+    assert mappo.lr_schedule.value == "constant"
     # A section written with the advantage options but before the raw scale.
     old = _old()
     old["mappo"].update(critic_state="persistent", ue_advantage="immediate", uav_cpu_advantage="immediate")
@@ -93,6 +95,10 @@ def test_mappo_fields_added_later_keep_the_values_an_old_run_had() -> None:
     old["mappo"]["beta_raw_scale"] = 2.0
     mappo = TrainConfig.from_json(json.dumps(old)).mappo
     assert (mappo.beta_raw_scale, mappo.beta_min_concentration) == (2.0, 1.0)
+    # One written with the least concentration but before the learning-rate schedule (a constant rate).
+    old["mappo"]["beta_min_concentration"] = 0.1
+    mappo = TrainConfig.from_json(json.dumps(old)).mappo
+    assert (mappo.beta_min_concentration, mappo.lr_schedule.value) == (0.1, "constant")
 
 
 def test_a_partial_mappo_section_takes_todays_defaults() -> None:

@@ -61,7 +61,8 @@ def train_bandit(
     monkeypatch.setattr(mec.core.MecCore, "ue_observations", observed)
     args = ["--algo", algo.value, "--flight", "ideal", "--ues", "6", "--uavs", "3", "--episode-length", "25"]
     args += ["--n-envs", str(N_ENVS), "--episodes", str(episodes), "--eval-episodes", "4", "--no-progress"]
-    args += ["--set", f"mappo.ue_actor={ue_actor}"]
+    # The budgets below were measured at the paper's constant learning rate, which the bandit keeps.
+    args += ["--set", f"mappo.ue_actor={ue_actor}", "--set", "mappo.lr_schedule=constant"]
     trainer = Trainer(config_from_args(build_parser().parse_args(args)), tmp_path, progress=False)
     result = trainer.run()
     hit = np.array([row["ue_reward"] for row in result.history]).reshape(-1, N_ENVS).mean(axis=1)
