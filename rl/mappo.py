@@ -47,7 +47,8 @@ class LrSchedule(Enum):
     """The learning rate over a run: the paper's constant one, or the MAPPO reference's linear decay
     (``use_linear_lr_decay``: iteration i of n updates at learning_rate * (1 - i / n)). The decay is for the
     drift of a run's last third: without it b-MAPPO's UE reward peaks near episode 130 and falls back
-    (docs/results.md, "The learning rate")."""
+    (docs/results.md, "The learning rate"). n is the run's configured iterations, so a run extended with
+    ``--resume --episodes N`` goes on at the rate the schedule over N gives its next iteration."""
 
     CONSTANT = "constant"
     LINEAR = "linear"
