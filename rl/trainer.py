@@ -47,7 +47,7 @@ from rl.config import Algo, Device, TrainConfig
 from rl.gae import gae
 from rl.learner import IterationStats, Learner
 from rl.maddpg import MaddpgGroup, MaddpgLearner, build_maddpg_groups
-from rl.mappo import AdvantageKind, CriticState, GroupBatch, LrSchedule, MappoGroup, UpdateStats, learning_rate_at
+from rl.mappo import AdvantageKind, CriticState, GroupBatch, MappoGroup, UpdateStats, learning_rate_at
 from rl.networks import AutoregressiveUeActor, HybridUeActor, UeActorKind
 from rl.policy_action import DEFAULT_ACTION, PolicyAction
 from rl.rollout import GroupTrace, PolicyController, collect_rollout
@@ -212,9 +212,9 @@ class MappoLearner:
         torch.set_num_threads(cfg.update_threads)
         try:
             m = cfg.mappo
-            if m.lr_schedule is not LrSchedule.CONSTANT:
-                for group in (self.ue, self.uav):
-                    group.set_learning_rate(learning_rate_at(m, iteration, cfg.iterations))
+            learning_rate = learning_rate_at(m, iteration, cfg.iterations)
+            for group in (self.ue, self.uav):
+                group.set_learning_rate(learning_rate)
             uav_split = None if self.uav.split_at is None else m.uav_cpu_advantage
             for name, group, trace, lam, advantage, split in (
                 ("ue", self.ue, rollout.ue, m.ue_lambda, m.ue_advantage, None),
