@@ -17,8 +17,10 @@ Sections and their keys (K = 20 UEs, M = 5 UAVs unless said):
            pymavlink (the old path, FleetConfig.codec); flight.ruckig{,.workers2}.kernel_numpy.uav_slots_per_s
            the same with the vehicles stepped by numpy (the old path, FleetConfig.vehicle_kernel), and
            flight.physics.{numba,numpy}_ms_per_slot the vehicles' slot alone by each; flight.compile_s what
-           the first run on a fresh machine spends compiling (flight.compile.{vehicle,planner,codec,guard}_s),
-           measured in a fresh interpreter with an empty numba cache; the separation guard:
+           the first RUCKIG run on a fresh machine spends compiling, two processes at once
+           (uavflight.kernel_cache; flight.compile.{vehicle,planner,codec,guard}_s each part's own seconds,
+           flight.compile.cpu_s their sum), measured in a fresh interpreter with an empty numba cache; the
+           separation guard:
            flight.{ideal,ruckig}.guard_none.uav_slots_per_s without it (SeparationMode.NONE),
            flight.{ideal,ruckig}.guard_numpy.uav_slots_per_s with its numpy reference (the old path,
            SeparationParams.kernel), flight.{ideal,ruckig}.guard.{numba,numpy}_ms_per_slot the guard alone on
@@ -248,23 +250,19 @@ def _slot_mavlink_rate(codec_name: str, links: int, seconds: float) -> float:
 # Compiles every numba kernel the flight chain runs, each module's warm_up timing its own compilation.
 _COMPILE_PROBE = """
 import json
-from uavflight.mavlink import fastcodec
-from uavflight.vehicle import kernel
-from uavflight.ground import downlink
-from uavflight.vehicle import uplink
-from uavflight.guidance import profile_kernel, separation_kernel
-codec = fastcodec.warm_up() + uplink.warm_up() + downlink.warm_up()
-planner = profile_kernel.warm_up()  # before the guard's, whose RUCKIG predictions plan with it
-parts = {"vehicle": kernel.warm_up(), "planner": planner, "codec": codec, "guard": separation_kernel.warm_up()}
-print(json.dumps(parts))
+from uavflight.kernel_cache import compile_kernels
+print(json.dumps(compile_kernels()))
 """
 
 
 def bench_compile() -> dict[str, float]:
-    """flight.compile_s: what the first run on a fresh machine spends compiling (numba, once: later runs load
-    the cache), timed in a fresh interpreter whose numba cache is an empty folder of its own (NUMBA_CACHE_DIR),
-    so that the user's cache is neither read nor touched; flight.compile.{vehicle,planner,codec,guard}_s its
-    parts."""
+    """flight.compile_s: what the first RUCKIG run on a fresh machine spends compiling (numba, once: later runs
+    load the cache), uavflight.kernel_cache's two processes at once, timed in a fresh interpreter whose numba
+    cache is an empty folder of its own (NUMBA_CACHE_DIR), so that the user's cache is neither read nor touched;
+    flight.compile.{vehicle,planner,codec,guard}_s its parts (each process's own seconds, so they add up to
+    more than the wall time), flight.compile.cpu_s their sum."""
+    from uavflight.kernel_cache import part_seconds
+
     with tempfile.TemporaryDirectory(prefix="uavmec-numba-") as cache:
         env = os.environ | {"NUMBA_CACHE_DIR": cache}
         done = subprocess.run(
@@ -272,9 +270,10 @@ def bench_compile() -> dict[str, float]:
         )
     if done.returncode != 0:
         raise RuntimeError(f"compiling the kernels in a fresh interpreter failed:\n{done.stderr}")
-    parts = json.loads(done.stdout.strip().splitlines()[-1])
-    out = {f"flight.compile.{name}_s": float(seconds) for name, seconds in parts.items()}
-    out["flight.compile_s"] = sum(out.values())
+    seconds = json.loads(done.stdout.strip().splitlines()[-1])
+    out = {f"flight.compile.{name}_s": float(value) for name, value in part_seconds(seconds).items()}
+    out["flight.compile.cpu_s"] = sum(out.values())
+    out["flight.compile_s"] = float(seconds["wall"])
     return out
 
 

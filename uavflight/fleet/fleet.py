@@ -44,6 +44,7 @@ from uavflight.fleet.config import FleetConfig, FlightMode
 from uavflight.fleet.slot_flight import SlotFlight
 from uavflight.guidance.limits import KinematicLimits
 from uavflight.guidance.separation import IdealMotion, MotionModel, ReferenceMotion, SeparationGuard
+from uavflight.kernel_cache import ensure_compiled
 from uavflight.mavlink.tlog import TlogWriter
 from uavflight.streams import world_seeds
 
@@ -84,6 +85,9 @@ class Fleet:
         self._vel_known = np.zeros((self.n, 3))
         self._slot_index = 0
         self._in_flight = False
+        if self.mode is FlightMode.RUCKIG:
+            # Before any worker starts: a fresh machine compiles the chain's kernels once, two processes at a time.
+            ensure_compiled()
         self._backend: FlightBackend = make_backend(
             self.config, num_worlds, num_uavs, limits=self.limits, slot_s=slot_s, power=self.power, recorder=recorder
         )

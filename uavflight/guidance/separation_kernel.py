@@ -792,9 +792,19 @@ def _predict_ideal(
     return OK
 
 
+def warm_up_reference() -> float:
+    """Compile (or load from numba's cache) what the RUCKIG guard calls (the planner's kernels too, which its
+    predictions plan with), on a throw-away slot that makes it act; the seconds it took."""
+    return _warm_up(ideal=False, reference=True)
+
+
 def warm_up() -> float:
     """Compile (or load from numba's cache) every function here, on throw-away slots of both flight modes
     that make the guard act; the seconds it took."""
+    return _warm_up(ideal=True, reference=True)
+
+
+def _warm_up(*, ideal: bool, reference: bool) -> float:
     from uavflight.guidance.fence import FenceParams
     from uavflight.guidance.limits import KinematicLimits
     from uavflight.guidance.separation import IdealMotion, ReferenceMotion, SeparationGuard, SeparationParams
@@ -805,8 +815,12 @@ def warm_up() -> float:
     vel = np.array([[10.0, 0.0], [-10.0, 0.0]])
     acc = np.zeros((2, 2))
     commands = np.array([[5.0, 0.0], [-5.0, 0.0]])
-    for motion in (IdealMotion(limits, 1.0, FenceParams()), ReferenceMotion(limits, 1.0, 10.0, FenceParams())):
+    motions = [IdealMotion(limits, 1.0, FenceParams())] if ideal else []
+    if reference:
+        motions.append(ReferenceMotion(limits, 1.0, 10.0, FenceParams()))
+    for motion in motions:
         guard = SeparationGuard(1, 2, SeparationParams(), limits, 1.0, motion)
         guard.deconflict(pos, vel, acc, commands)
-    arc_min_distances(np.ones((1, 6)), guard.kernel_parameters, np.empty(1))
+    if ideal:
+        arc_min_distances(np.ones((1, 6)), guard.kernel_parameters, np.empty(1))
     return time.perf_counter() - start
