@@ -304,9 +304,11 @@ class MecCore:
             _keep_freed_memory()
         self._draws: Future[SlotDraws] | _Done[SlotDraws] | None = None  # the next slot's, drawn ahead
         self._start: Future[SlotStart] | _Done[SlotStart] | None = None  # this slot's
-        # IDEAL flight is computed in begin_step itself: finishing it at once loses no overlap with the
-        # fleet and lets the next slot be prepared while this slot's outcome is evaluated.
-        self._flight_done_at_begin = self.config.fleet.mode is FlightMode.IDEAL
+        # A flight in this process (IDEAL, or the RUCKIG chain without worker processes) overlaps with nothing:
+        # finishing it at once lets the worker thread prepare the next slot while this slot's outcome is
+        # evaluated. Worker processes fly while it is evaluated instead.
+        fleet = self.config.fleet
+        self._flight_done_at_begin = fleet.mode is FlightMode.IDEAL or min(fleet.workers, num_worlds) == 1
 
     # -- episode ---------------------------------------------------------------------------------------
     def reset(self, seed: int | Sequence[np.random.SeedSequence] | None = None) -> None:

@@ -20,7 +20,6 @@ from rl.distributions import PolicyDistribution
 from rl.maddpg import MaddpgConfig
 from rl.mappo import MappoConfig
 from uavflight.checks import require_enum, require_int_at_least
-from uavflight.fleet.config import FleetConfig
 
 
 class Algo(Enum):
@@ -73,9 +72,10 @@ class TrainConfig:
     # core), two for the PPO update, when nothing else runs (measured: 1.2 s -> 0.74 s per update).
     rollout_threads: int = 1
     update_threads: int = 2
-    # Two flight worker processes: in RUCKIG mode the chain is per-frame pymavlink work under the GIL,
-    # and a second process is how the second core helps (ignored in IDEAL mode).
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(fleet=FleetConfig(workers=2)))
+    # The RUCKIG chain in this process (env.fleet.workers = 1): compiled, it leaves two worker processes
+    # nothing to win on 2 cores (6.0-6.5 against 6.7-7.0 s an iteration, docs/performance.md); the numbers
+    # are the same with any number of workers.
+    env: EnvConfig = field(default_factory=EnvConfig)
     mappo: MappoConfig = field(default_factory=MappoConfig)
     maddpg: MaddpgConfig = field(default_factory=MaddpgConfig)
 

@@ -24,6 +24,7 @@ def _old() -> dict:
 #: what it says (nothing a user gave is changed), so these are the only differences from today's default.
 CHANGED_DEFAULTS = [
     "env.fleet.fence.margin_m: 10.0 != 20.0",
+    "env.fleet.workers: 2 != 1",
     "mappo.beta_min_concentration: 1.0 != 0.1",
     "mappo.lr_schedule: 'constant' != 'linear'",
     "mappo.uav_cpu_advantage: 'gae' != 'immediate'",

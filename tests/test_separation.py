@@ -529,19 +529,21 @@ def test_an_exported_checkpoint_mission_passes_the_validator(tmp_path: Path, run
     assert checked.returncode == 0, checked.stdout
 
 
-def test_a_fleet_reports_the_commands_as_given_and_keeps_the_reference_state():
-    # RUCKIG: the fleet's copy of the reference state is the chain's own, slot after slot (the guard predicts
-    # from it), and intended_xy_m is that of the command as given.
+def test_a_ruckig_fleet_reports_the_commands_as_given_and_as_its_chain_s_guard_flew_them():
+    # RUCKIG: the chain guards on its planner's reference state; intended_xy_m is that of the command as given,
+    # flown_accel_xy_mps2 the guard's commands (changed exactly where deconflicted).
     fleet = Fleet(1, 2, limits=LIMITS, config=FleetConfig(mode=FlightMode.RUCKIG))
     fleet.reset(np.array([[[450.0, 500.0], [550.0, 500.0]]]), seed=0)
+    chain = fleet._backend
     for _ in range(4):
-        ref_pos = fleet._ref_pos.copy()
-        ref_vel = fleet._ref_vel.copy()
+        ref_pos, ref_vel, _ = chain.planner.state
         commands = np.array([[[5.0, 0.0], [-5.0, 0.0]]])
         flight = fleet.step(commands)
         assert flight.intended_xy_m[0] == pytest.approx(ref_pos + ref_vel + 0.5 * commands[0], abs=1e-9)
-        assert np.array_equal(fleet._ref_pos, flight.reference.end_pos_xy_m)
+        assert np.array_equal(chain.planner.state[0], flight.reference.end_pos_xy_m)
         assert flight.deconflicted.shape == (1, 2) and flight.unguarded_xy_m.shape == (1, 2, 2)
+        changed = np.any(flight.flown_accel_xy_mps2 != commands, axis=-1)
+        assert np.array_equal(changed, flight.deconflicted)
     assert flight.deconflicted.all()
     fleet.close()
     # With the guard off nothing is flagged and the scored positions are the flown ones.
@@ -551,3 +553,22 @@ def test_a_fleet_reports_the_commands_as_given_and_keeps_the_reference_state():
     flight = fleet.step(np.array([[[5.0, 0.0], [-5.0, 0.0]]]))
     assert not flight.deconflicted.any()
     assert np.array_equal(flight.unguarded_xy_m, flight.pos_xyz_m[..., :2])
+
+
+def test_worker_processes_guard_their_worlds_as_one_process_guards_them_all():
+    # Each RUCKIG chain guards its own worlds: split over two worker processes, 4 bunching worlds take the same
+    # decisions, fly the same commands and end in the same places as in one process, bit for bit.
+    runs = []
+    for workers in (1, 2):
+        params = SystemParams(scenario=ScenarioParams(num_slots=25))
+        fleet = FleetConfig(mode=FlightMode.RUCKIG, workers=workers)
+        core = MecCore(EnvConfig(params=params, fleet=fleet), num_worlds=4)
+        _, flights, _ = run(core, towards_the_centre, seed=3, flown=True)
+        runs.append(flights)
+    one, two = runs
+    assert sum(int(f.deconflicted.sum()) for f in one) > 10
+    for a, b in zip(one, two, strict=True):
+        assert np.array_equal(a.deconflicted, b.deconflicted)
+        assert np.array_equal(a.flown_accel_xy_mps2, b.flown_accel_xy_mps2)
+        assert np.array_equal(a.unguarded_xy_m, b.unguarded_xy_m)
+        assert np.array_equal(a.reference.end_pos_xy_m, b.reference.end_pos_xy_m)

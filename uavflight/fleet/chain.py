@@ -1,6 +1,8 @@
 """The RUCKIG flight chain for one group of n UAVs (a slice of the fleet's worlds), in one process: a fleet backend.
 
-Per slot (docs/design.md, one slot's data path, step 4): the planner's jerk-limited reference, sampled at the
+Per slot (docs/design.md, one slot's data path, step 4): the separation guard backs off the commands that would
+bring a pair of a world's UAVs under d_min (uavflight.guidance.separation, predicting on the reference); the
+planner's jerk-limited reference of the commands it lets through, sampled at the
 setpoint rate, goes out as SET_POSITION_TARGET_LOCAL_NED over each UAV's MAVLink link; the simulated multirotors
 parse their frames and fly them at the physics rate; their telemetry comes back over the same links at the
 telemetry rates; the ground parses it and fuses the position fixes in its Kalman filter; the propulsion
@@ -25,6 +27,7 @@ from uavflight.ground.station import GroundStation
 from uavflight.guidance.fence import FenceMode, fence_command, intended_position
 from uavflight.guidance.limits import KinematicLimits
 from uavflight.guidance.planner import JerkLimitedPlanner
+from uavflight.guidance.separation import ReferenceMotion, SeparationGuard
 from uavflight.mavlink.codec import MavlinkCodec
 from uavflight.mavlink.links import MemoryPipe
 from uavflight.mavlink.tlog import TlogWriter
@@ -66,6 +69,11 @@ class FlightChain:
         self._slot_steps = whole_number(slot_s * rate, "slot_s * physics_rate_hz (physics steps per slot)")
         self._sp_steps = whole_number(rate / config.setpoint_rate_hz, "physics_rate_hz / setpoint_rate_hz")
         self.planner = JerkLimitedPlanner(self.n, limits, slot_s, config.setpoint_rate_hz)
+        # The separation guard of these worlds, on this planner's reference state (the ground's own plan), here in
+        # the process that flies them: with worker processes each guards its slice of worlds at the same time
+        # (pairs are within a world, so the slices change no decision).
+        motion = ReferenceMotion(limits, slot_s, config.setpoint_rate_hz, config.fence)
+        self.guard = SeparationGuard(self.num_worlds, num_uavs, config.separation, limits, slot_s, motion)
         self._record = FlightRecord(self.n, self._slot_steps + 1)
         self._periods_us = {name: round(1e6 / hz) for name, hz in config.telemetry.streams().items() if hz > 0}
         self.vehicles: SimulatedMultirotors | None = None
@@ -141,8 +149,10 @@ class FlightChain:
         return self.step(pending)
 
     def step(self, accel_cmd_xy_mps2: NDArray) -> SlotFlight:
-        """Fly one slot from commands (n, 2) m/s^2 (checked by the caller); its worlds' SlotFlight."""
+        """Fly one slot from commands (n, 2) m/s^2 (checked by the caller), after the separation guard; its
+        worlds' SlotFlight."""
         ref_pos, ref_vel, ref_acc = self.planner.state
+        accel_cmd_xy_mps2, deconflicted = self.guard.deconflict(ref_pos, ref_vel, ref_acc, accel_cmd_xy_mps2)
         intended = intended_position(ref_pos, ref_vel, accel_cmd_xy_mps2, self.slot_s)
         command, fenced = accel_cmd_xy_mps2, np.zeros(self.n, dtype=bool)
         fence = self.config.fence
@@ -216,6 +226,8 @@ class FlightChain:
             fenced=bm(fenced),
             reference=ref,
             failsafe_active=bm(dyn.failsafe_active),
+            deconflicted=bm(deconflicted),
+            flown_accel_xy_mps2=bm(accel_cmd_xy_mps2),
         )
 
     def _telemetry_at(self, step: int) -> None:

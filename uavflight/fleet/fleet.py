@@ -24,9 +24,11 @@ Each mode is a backend behind one protocol (``uavflight.fleet.backend``): ``Idea
 clock, and hands the rest to its backend.
 
 In either mode the commands first pass the ground's separation guard (``uavflight.guidance.separation``,
-``FleetConfig.separation``), here, before any backend: it backs off the commands that would bring a pair of
-UAVs under d_min and reports which (``SlotFlight.deconflicted``) and where the commands as given would have
-led (``SlotFlight.intended_xy_m``, ``SlotFlight.unguarded_xy_m``).
+``FleetConfig.separation``): it backs off the commands that would bring a pair of UAVs under d_min and reports
+which (``SlotFlight.deconflicted``, ``SlotFlight.flown_accel_xy_mps2``) and where the commands as given would
+have led (``SlotFlight.intended_xy_m``, ``SlotFlight.unguarded_xy_m``). It runs here in IDEAL mode, on the UAVs'
+state, and in each RUCKIG flight chain, on the chain planner's reference state, so that worker processes
+guard their own worlds at the same time (pairs are within a world: the same decisions either way).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from uavflight.fleet.backend import FlightBackend, make_backend
 from uavflight.fleet.config import FleetConfig, FlightMode
 from uavflight.fleet.slot_flight import SlotFlight
 from uavflight.guidance.limits import KinematicLimits
-from uavflight.guidance.separation import IdealMotion, MotionModel, ReferenceMotion, SeparationGuard
+from uavflight.guidance.separation import IdealMotion, SeparationGuard
 from uavflight.kernel_cache import ensure_compiled
 from uavflight.mavlink.tlog import TlogWriter
 from uavflight.streams import world_seeds
@@ -91,21 +93,13 @@ class Fleet:
         self._backend: FlightBackend = make_backend(
             self.config, num_worlds, num_uavs, limits=self.limits, slot_s=slot_s, power=self.power, recorder=recorder
         )
-        # The separation guard runs here, before any backend: the same rule whatever flies the slot. It
-        # predicts from the state the commands act on: the UAVs' in IDEAL mode, the reference's in RUCKIG
-        # mode (the ground's own plan, which the chain's planner starts from: kept from each slot's
-        # SlotFlight.reference, so worker processes need not be asked).
-        cfg = self.config
-        motion: MotionModel
+        # The separation guard of IDEAL mode, on the UAVs' own state; a RUCKIG chain guards its worlds itself.
+        self._guard: SeparationGuard | None = None
         if self.mode is FlightMode.IDEAL:
-            motion = IdealMotion(self.limits, slot_s, cfg.fence)
-        else:
-            motion = ReferenceMotion(self.limits, slot_s, cfg.setpoint_rate_hz, cfg.fence)
-        self._guard = SeparationGuard(num_worlds, num_uavs, cfg.separation, self.limits, slot_s, motion)
-        self._ref_acc = np.zeros((self.n, 2))  # with _ref_pos, _ref_vel: the reference state (RUCKIG)
-        self._ref_pos = np.zeros((self.n, 2))
-        self._ref_vel = np.zeros((self.n, 2))
-        self._commanded: NDArray | None = None  # the slot in flight's commands, as given and as flown
+            motion = IdealMotion(self.limits, slot_s, self.config.fence)
+            self._guard = SeparationGuard(num_worlds, num_uavs, self.config.separation, self.limits, slot_s, motion)
+        self._commanded: NDArray | None = None  # the slot in flight's commands as given
+        self._flown: NDArray | None = None  # and as the fleet's guard let them through (IDEAL)
         self._deconflicted = np.zeros(self.n, dtype=bool)
 
     # -- state -----------------------------------------------------------------------------------------
@@ -153,9 +147,6 @@ class Fleet:
         (self._pos, self._vel), (self._pos_known, self._vel_known) = self._backend.reset(
             xy.reshape(self.n, 2), seeds
         )
-        # The chain's planner starts at rest where the UAVs are (FlightChain.reset).
-        self._ref_pos = xy.reshape(self.n, 2).copy()
-        self._ref_vel, self._ref_acc = np.zeros((self.n, 2)), np.zeros((self.n, 2))
         self._slot_index = 0
 
     # -- one slot --------------------------------------------------------------------------------------
@@ -170,14 +161,11 @@ class Fleet:
         if self._in_flight:
             raise RuntimeError("a slot is already in flight: call finish_step()")
         commands = self._checked_commands(accel_cmd_xy_mps2)
-        if self.mode is FlightMode.IDEAL:
+        self._commanded, self._flown = commands, None
+        if self._guard is not None:
             state = (self._pos[:, :2], self._vel[:, :2], np.zeros((self.n, 2)))
-        else:
-            state = (self._ref_pos, self._ref_vel, self._ref_acc)
-        flown, deconflicted = self._guard.deconflict(*state, commands)
-        self._backend.begin_step(flown)
-        self._commanded = np.stack((commands, flown))
-        self._deconflicted = deconflicted
+            self._flown, self._deconflicted = self._guard.deconflict(*state, commands)
+        self._backend.begin_step(commands if self._flown is None else self._flown)
         self._in_flight = True
 
     def finish_step(self) -> SlotFlight:
@@ -187,20 +175,20 @@ class Fleet:
         self._in_flight = False
         flight = self._backend.finish_step()
         assert self._commanded is not None
-        commanded, flown = self._commanded
+        commanded, flown, deconflicted = self._commanded, self._flown, self._deconflicted
+        if flown is None:  # the chain guarded
+            assert flight.flown_accel_xy_mps2 is not None and flight.deconflicted is not None
+            flown, deconflicted = flight.flown_accel_xy_mps2.reshape(self.n, 2), flight.deconflicted.reshape(self.n)
         # What the guard took from each command moves the positions the rewards score by the same amount on
         # the paper's kinematics: exactly 0 where it did not act, so they are the backend's own numbers.
         shift = self._bm(0.5 * (commanded - flown) * self.slot_s * self.slot_s)
         flight = dataclasses.replace(
             flight,
             intended_xy_m=flight.intended_xy_m + shift,
-            deconflicted=self._bm(self._deconflicted),
+            deconflicted=self._bm(deconflicted),
             unguarded_xy_m=flight.pos_xyz_m[..., :2] + shift,
+            flown_accel_xy_mps2=self._bm(flown),
         )
-        if flight.reference is not None:
-            ref = flight.reference
-            self._ref_pos, self._ref_vel = ref.end_pos_xy_m.copy(), ref.end_vel_xy_mps.copy()
-            self._ref_acc = ref.end_accel_xy_mps2.copy()
         n = self.n
         self._pos, self._vel = flight.pos_xyz_m.reshape(n, 3), flight.vel_xyz_mps.reshape(n, 3)
         self._pos_known = flight.pos_est_xyz_m.reshape(n, 3)

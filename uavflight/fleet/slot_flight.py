@@ -23,12 +23,14 @@ class SlotFlight:
     only; its arrays are (B*M, ...), world-major). intended_xy_m (B, M, 2): where the commands alone
     would have taken the UAVs (q + v delta + a delta^2 / 2, from the reference state in RUCKIG mode),
     what the out-of-region penalty scores; fenced (B, M): the geofence acted (uavflight.guidance.fence).
-    The separation guard (uavflight.guidance.separation) runs in the Fleet, which fills the last two (a
-    backend alone leaves them None): deconflicted (B, M), the guard changed the UAV's command;
-    unguarded_xy_m (B, M, 2), the end position moved by what the guard took from the command, on the
-    paper's kinematics (+ (a_commanded - a_flown) delta^2 / 2; the end position itself where the guard did
-    not act), what the collision penalty scores. intended_xy_m, from the Fleet, is that of the command
-    as the agent gave it.
+    The separation guard (uavflight.guidance.separation) runs before the slot is flown: in the RUCKIG chain,
+    which then fills deconflicted and flown_accel_xy_mps2, or in the Fleet (IDEAL), which fills them for
+    IdealKinematics (left None by that backend alone); the Fleet fills unguarded_xy_m in either mode:
+    deconflicted (B, M), the guard changed the UAV's command; flown_accel_xy_mps2 (B, M, 2), the commands
+    flown, the guard's; unguarded_xy_m (B, M, 2), the end position moved by what the guard took from the
+    command, on the paper's kinematics (+ (a_commanded - a_flown) delta^2 / 2; the end position itself where
+    the guard did not act), what the collision penalty scores. intended_xy_m, from the Fleet, is that of the
+    command as the agent gave it (a backend's is that of the command it flew).
     """
 
     pos_xyz_m: NDArray[np.float64]
@@ -47,6 +49,7 @@ class SlotFlight:
     failsafe_active: NDArray[np.bool_] | None = None
     deconflicted: NDArray[np.bool_] | None = None
     unguarded_xy_m: NDArray[np.float64] | None = None
+    flown_accel_xy_mps2: NDArray[np.float64] | None = None
 
     @classmethod
     def concatenate(cls, parts: list[SlotFlight]) -> SlotFlight:
