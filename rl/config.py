@@ -68,8 +68,9 @@ class TrainConfig:
     seed: int = 0
     device: Device = Device.CPU
     eval_episodes: int = 10  # the evaluation at the end of training, sampled as trained (summary.json)
-    # Torch threads for small MLPs: one while the environment steps (the flight workers want the other
-    # core), two for the PPO update, when nothing else runs (measured: 1.2 s -> 0.74 s per update).
+    # Torch threads for small MLPs: one while the environment steps (its slot-preparing thread, and flight
+    # workers where there are any, want the other core), two for the PPO update, when nothing else runs
+    # (measured: 1.2 s -> 0.74 s per update).
     rollout_threads: int = 1
     update_threads: int = 2
     # The RUCKIG chain in this process (env.fleet.workers = 1): compiled, it leaves two worker processes
