@@ -373,7 +373,13 @@ def test_a_worker_that_ignores_sigterm_is_killed_after_the_grace_time(tmp_path, 
         started = time.monotonic()
         pool.stop([hanging])
         assert time.monotonic() - started < 15
-        assert not worker.is_alive()
+        # Killed, it is gone once reaped; the pool's own manager thread may be the one that reaps it, so a
+        # busy machine gets a few seconds more before this says the worker was left behind.
+        deadline = time.monotonic() + 10.0
+        while worker.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        state = Path(f"/proc/{worker.pid}/stat")
+        assert not worker.is_alive(), state.read_text() if state.exists() else "no /proc entry"
     finally:
         pool.close()
 
