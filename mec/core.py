@@ -307,8 +307,7 @@ class MecCore:
         # A flight in this process (IDEAL, or the RUCKIG chain without worker processes) overlaps with nothing:
         # finishing it at once lets the worker thread prepare the next slot while this slot's outcome is
         # evaluated. Worker processes fly while it is evaluated instead.
-        fleet = self.config.fleet
-        self._flight_done_at_begin = fleet.mode is FlightMode.IDEAL or min(fleet.workers, num_worlds) == 1
+        self._flight_done_at_begin = self.fleet.flies_in_process
 
     # -- episode ---------------------------------------------------------------------------------------
     def reset(self, seed: int | Sequence[np.random.SeedSequence] | None = None) -> None:

@@ -29,6 +29,10 @@ States = tuple[tuple[NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np
 class FlightBackend(Protocol):
     """n UAVs flown one slot at a time (module docstring)."""
 
+    #: Whether the slot is flown in the caller's process (in finish_step, or at once), not by worker processes
+    #: while the caller goes on.
+    in_process: bool
+
     def reset(self, uav_xy_m: NDArray[np.float64], seeds: tuple[np.random.SeedSequence, ...]) -> States:
         """UAVs at rest at uav_xy_m (n, 2) at the flight altitude, time 0; the true and known states.
 

@@ -46,6 +46,8 @@ def whole_number(value: float, what: str) -> int:
 class FlightChain:
     """n UAVs flown through ruckig -> MAVLink -> vehicles -> telemetry -> filter (module docstring)."""
 
+    in_process = True
+
     def __init__(
         self,
         sysids: list[int],

@@ -121,6 +121,11 @@ class Fleet:
         return self._bm(self._vel_known[:, :2].copy())
 
     @property
+    def flies_in_process(self) -> bool:
+        """Whether this process flies the slots (IDEAL, or the RUCKIG chain without worker processes)."""
+        return self._backend.in_process
+
+    @property
     def time_s(self) -> float:
         return self._slot_index * self.slot_s
 

@@ -18,6 +18,8 @@ from uavflight.guidance.limits import KinematicLimits
 class IdealKinematics:
     """B x M UAVs flown by the paper's kinematics (``uavflight.fleet.backend.FlightBackend``)."""
 
+    in_process = True
+
     def __init__(
         self,
         num_worlds: int,

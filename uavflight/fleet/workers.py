@@ -140,6 +140,8 @@ class WorkerChains:
     """The RUCKIG chain in ``workers`` processes, each flying a slice of whole worlds
     (``uavflight.fleet.backend.FlightBackend``)."""
 
+    in_process = False
+
     def __init__(
         self,
         workers: int,

@@ -795,16 +795,16 @@ def _predict_ideal(
 def warm_up_reference() -> float:
     """Compile (or load from numba's cache) what the RUCKIG guard calls (the planner's kernels too, which its
     predictions plan with), on a throw-away slot that makes it act; the seconds it took."""
-    return _warm_up(ideal=False, reference=True)
+    return _warm_up(ideal=False)
 
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) every function here, on throw-away slots of both flight modes
     that make the guard act; the seconds it took."""
-    return _warm_up(ideal=True, reference=True)
+    return _warm_up(ideal=True)
 
 
-def _warm_up(*, ideal: bool, reference: bool) -> float:
+def _warm_up(*, ideal: bool) -> float:
     from uavflight.guidance.fence import FenceParams
     from uavflight.guidance.limits import KinematicLimits
     from uavflight.guidance.separation import IdealMotion, ReferenceMotion, SeparationGuard, SeparationParams
@@ -816,9 +816,7 @@ def _warm_up(*, ideal: bool, reference: bool) -> float:
     acc = np.zeros((2, 2))
     commands = np.array([[5.0, 0.0], [-5.0, 0.0]])
     motions = [IdealMotion(limits, 1.0, FenceParams())] if ideal else []
-    if reference:
-        motions.append(ReferenceMotion(limits, 1.0, 10.0, FenceParams()))
-    for motion in motions:
+    for motion in [*motions, ReferenceMotion(limits, 1.0, 10.0, FenceParams())]:
         guard = SeparationGuard(1, 2, SeparationParams(), limits, 1.0, motion)
         guard.deconflict(pos, vel, acc, commands)
     if ideal:
